@@ -9,7 +9,9 @@ through ``lax.scan`` and :class:`Info` is returned per frame. See
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+import math
+from collections.abc import Mapping
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -25,6 +27,9 @@ __all__ = [
     "config_for",
     "TrackerConfig",
     "TrackerParams",
+    "PARAM_RANGES",
+    "PARAM_OPEN_LOW",
+    "param_problems",
     "TrackerState",
     "Features",
     "Info",
@@ -203,6 +208,106 @@ class TrackerParams(NamedTuple):
     def as_arrays(self) -> TrackerParams:
         """The same parameters as float32 JAX arrays (what the jitted core takes)."""
         return TrackerParams(*(jnp.asarray(v, jnp.float32) for v in self))
+
+
+# The valid interval ``[low, high]`` of every TrackerParams field (math.inf: unbounded).
+# Closed at both ends, except that the fields in PARAM_OPEN_LOW must be strictly
+# above their ``low`` (``pft_sigma`` in ``(0, inf)``, not ``[0, inf)``).
+PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "lam": (0.0, math.inf),
+    "lam_saliency": (0.0, math.inf),
+    "lam_ring": (0.0, math.inf),
+    "sigma_pos": (0.0, math.inf),
+    "sigma_scale": (0.0, math.inf),
+    "sigma_aspect": (0.0, math.inf),
+    "velocity": (0.0, 1.0),
+    "init_spread": (0.0, math.inf),
+    "w_color": (0.0, math.inf),
+    "w_intensity": (0.0, math.inf),
+    "w_motion": (0.0, math.inf),
+    "pft_sigma": (0.0, math.inf),
+    "update_rate": (0.0, 1.0),
+    "update_max_rho": (0.0, 1.0),
+    "resample_ess": (0.0, 1.0),
+    "lost_below": (0.0, 1.0),
+    "gamma": (0.0, math.inf),
+    "svm_C": (0.0, math.inf),
+    "svm_p": (0.0, math.inf),
+    "svm_l": (1.0, math.inf),
+    "svm_saliency_weight": (0.0, math.inf),
+    "neg_distance": (0.0, math.inf),
+    "learn_min_conf": (0.0, 1.0),
+    "redetect_below": (0.0, 1.0),
+}
+
+# Fields whose lower bound in PARAM_RANGES is exclusive (they must be > low).
+PARAM_OPEN_LOW: frozenset[str] = frozenset({"pft_sigma", "svm_C", "svm_p", "neg_distance"})
+
+_SALIENCY_WEIGHTS = ("w_color", "w_intensity", "w_motion")
+
+
+def _fmt(x: float) -> str:
+    return format(x, ".10g")
+
+
+def param_problems(params: TrackerParams | Mapping[str, Any]) -> list[str]:
+    """The problems of scalar parameters, one human-readable line each; ``[]`` when valid.
+
+    ``params`` is a :class:`TrackerParams` of scalars or a mapping ``name -> value``
+    (fields it leaves out take the :class:`TrackerParams` defaults; an unknown name
+    is a problem). Checked, in field order: the value is a real number (not a bool,
+    a string or complex), a scalar, not NaN, finite, and inside
+    :data:`PARAM_RANGES` (strictly above the low bound for :data:`PARAM_OPEN_LOW`);
+    then that ``w_color, w_intensity, w_motion`` are not all 0. Pure NumPy.
+
+    >>> param_problems(TrackerParams())
+    []
+    >>> param_problems({"sigma_pos": -0.1, "lam": float("nan")})
+    ['lam is NaN', 'sigma_pos = -0.1 is below its minimum 0']
+    """
+    if isinstance(params, TrackerParams):
+        values = dict(zip(TrackerParams._fields, params))
+        problems = []
+    elif isinstance(params, Mapping):
+        problems = [f"unknown parameter {k!r}" for k in params if k not in PARAM_RANGES]
+        values = {**TrackerParams()._asdict(), **{k: v for k, v in params.items() if k in PARAM_RANGES}}
+    else:
+        return [f"params must be a TrackerParams or a mapping, got {type(params).__name__}"]
+    numbers: dict[str, float] = {}
+    for name in TrackerParams._fields:
+        v = values[name]
+        if isinstance(v, (bool, np.bool_)):
+            problems.append(f"{name} = {v!r} is a bool, not a number")
+            continue
+        try:
+            a = np.asarray(v)
+        except Exception:  # noqa: BLE001 - anything that is not array-like
+            problems.append(f"{name} = {v!r} is not a number")
+            continue
+        if a.dtype == np.bool_ or not np.issubdtype(a.dtype, np.number) or np.issubdtype(a.dtype, np.complexfloating):
+            problems.append(f"{name} = {v!r} is not a real number")
+            continue
+        if a.ndim != 0:
+            problems.append(f"{name} is not a scalar (shape {a.shape})")
+            continue
+        x = float(a)
+        if math.isnan(x):
+            problems.append(f"{name} is NaN")
+            continue
+        if math.isinf(x):
+            problems.append(f"{name} is {'inf' if x > 0 else '-inf'}")
+            continue
+        low, high = PARAM_RANGES[name]
+        if name in PARAM_OPEN_LOW and x <= low:
+            problems.append(f"{name} = {_fmt(x)} must be above {_fmt(low)}")
+        elif x < low:
+            problems.append(f"{name} = {_fmt(x)} is below its minimum {_fmt(low)}")
+        elif x > high:
+            problems.append(f"{name} = {_fmt(x)} is above its maximum {_fmt(high)}")
+        numbers[name] = x
+    if all(numbers.get(w) == 0.0 for w in _SALIENCY_WEIGHTS):
+        problems.append(", ".join(_SALIENCY_WEIGHTS) + " are all 0")
+    return problems
 
 
 class TrackerState(NamedTuple):
