@@ -195,3 +195,60 @@ def test_nan_rows_and_short_groundtruth_are_evaluated_like_the_toolkit(tmp_path,
     out = tmp_path / "b.txt"
     assert main(["track", str(d), "--particles", "16", "--mode", "color", "--out", str(out)]) == 0
     assert len(out.read_text().splitlines()) == 3
+
+
+def _plain_sequence(root, n=5):
+    """Grey frames with a red square moving right: no pixel near the particle colour."""
+    d = root / "Plain"
+    (d / "img").mkdir(parents=True)
+    gt = []
+    for t in range(n):
+        f = np.full((48, 64, 3), 110, np.uint8)
+        x, y = 14 + 2 * t, 18
+        f[y : y + 12, x : x + 12] = (40, 40, 220)  # BGR: red
+        cv2.imwrite(str(d / "img" / f"{t + 1:04d}.png"), f)
+        gt.append((x + 1, y + 1, 12, 12))
+    (d / "groundtruth_rect.txt").write_text("".join(f"{x},{y},{w},{h}\n" for x, y, w, h in gt))
+    return d, np.array(gt, float)
+
+
+def _particle_pixels(bgr):
+    """Pixels near jaxsal.video's particle colour (RGB 90, 160, 255), after video compression."""
+    b, r = bgr[..., 0].astype(int), bgr[..., 2].astype(int)
+    return (b > 170) & (b - r > 60)
+
+
+def test_track_video_draws_the_particles(tmp_path, capsys):
+    d, gt = _plain_sequence(tmp_path)
+    assert not any(_particle_pixels(cv2.imread(str(p))).any() for p in sorted((d / "img").iterdir()))
+    video = tmp_path / "x.mp4"
+    assert main(["track", str(d), "--particles", "16", "--mode", "color", "--video", str(video)]) == 0
+    cap = cv2.VideoCapture(str(video))
+    n = 0
+    while True:
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        ys, xs = np.nonzero(_particle_pixels(bgr))
+        assert len(xs) >= 5, f"frame {n}: no particles drawn"
+        # the dots lie around the target, not somewhere else in the frame
+        x, y, w, h = gt[n]
+        assert xs.min() >= x - 1 - w and xs.max() <= x - 1 + 2 * w and ys.min() >= y - 1 - h and ys.max() <= y - 1 + 2 * h
+        n += 1
+    assert n == len(gt)
+
+
+def test_track_records_particles_only_for_a_video(seq_dir, tmp_path, monkeypatch):
+    import jaxsal.runner
+
+    class Seen(Exception):
+        pass
+
+    def spy(key, config, *args, **kwargs):
+        raise Seen(config.record_particles)
+
+    monkeypatch.setattr(jaxsal.runner, "run_sequence", spy)
+    for tail, recorded in ((["--out", str(tmp_path / "b.txt")], False), (["--video", str(tmp_path / "v.mp4")], True)):
+        with pytest.raises(Seen) as exc:
+            main(["track", str(seq_dir / "Tiny"), *tail])
+        assert exc.value.args == (recorded,)

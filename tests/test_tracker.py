@@ -156,3 +156,65 @@ def test_bad_frames_and_params(clip):
         TrackerConfig(n_particles=0)
     with pytest.raises(ValueError, match=r"shape \(P,\)"):
         track_batch(jax.random.key(0), CFG, PRM, clip.frames, clip.boxes[0])
+
+
+# --------------------------------------------------------------------------- recorded particles
+
+REC = TrackerConfig(**{**CFG.__dict__, "record_particles": True})
+# Resample on every frame, so a cloud recorded after resampling would not average to the estimate.
+RESAMPLE_ALWAYS = PRM._replace(resample_ess=1.0)
+
+
+def _weighted_mean_boxes(particles, weights):
+    """``(T, N, 4)`` cxcywh boxes and ``(T, N)`` weights -> the ``(T, 4)`` OTB box of ``particle.estimate``."""
+    p, w = np.asarray(particles, np.float64), np.asarray(weights, np.float64)
+    cx, cy = (w * p[..., 0]).sum(-1), (w * p[..., 1]).sum(-1)
+    bw, bh = np.exp((w * np.log(p[..., 2])).sum(-1)), np.exp((w * np.log(p[..., 3])).sum(-1))
+    return np.stack([cx + 1 - bw / 2, cy + 1 - bh / 2, bw, bh], axis=-1)
+
+
+def test_particles_are_not_recorded_by_default(clip):
+    assert CFG.record_particles is False
+    _, info = track(jax.random.key(0), CFG, PRM, clip.frames[:5], clip.boxes[0])
+    assert info.particles is None and info.particle_weights is None
+    state = init(jax.random.key(0), CFG, PRM, clip.frames[0], clip.boxes[0])
+    _, one = step(jax.random.key(1), CFG, PRM, state, clip.frames[1])
+    assert one.particles is None and one.particle_weights is None
+    with pytest.raises(TypeError, match="record_particles"):
+        TrackerConfig(record_particles="yes")
+    assert hash(REC) != hash(CFG) and REC != CFG
+
+
+def test_recorded_particles_average_to_the_estimate(clip):
+    key = jax.random.key(6)
+    _, plain = track(key, CFG, RESAMPLE_ALWAYS, clip.frames, clip.boxes[0])
+    _, info = track(key, REC, RESAMPLE_ALWAYS, clip.frames, clip.boxes[0])
+    t, n = len(clip.frames), REC.n_particles
+    assert info.particles.shape == (t, n, 4) and info.particle_weights.shape == (t, n)
+    # recording changes nothing the tracker computes
+    np.testing.assert_array_equal(plain.box, info.box)
+    np.testing.assert_array_equal(plain.confidence, info.confidence)
+    w = np.asarray(info.particle_weights)
+    assert np.all(w >= 0)
+    np.testing.assert_allclose(w.sum(-1), 1.0, atol=1e-5)
+    assert np.all(np.asarray(info.ess[1:]) < n)  # so every frame resampled
+    # frame t's cloud is the one whose weighted mean is frame t's estimate (before resampling)
+    np.testing.assert_allclose(_weighted_mean_boxes(info.particles, w)[1:], info.box[1:], atol=1e-3)
+    # frame 0: init's cloud, equally weighted
+    state0 = init(jax.random.split(key, t)[0], REC, RESAMPLE_ALWAYS, clip.frames[0], clip.boxes[0], next_frame=clip.frames[1])
+    np.testing.assert_allclose(info.particles[0], tracker.particle.boxes_from_states(state0.particles), atol=1e-5)
+    np.testing.assert_allclose(w[0], 1.0 / n, rtol=1e-5)
+    # step records the same
+    _, one = step(jax.random.key(1), REC, RESAMPLE_ALWAYS, state0, clip.frames[1])
+    assert one.particles.shape == (n, 4) and one.particle_weights.shape == (n,)
+    np.testing.assert_allclose(_weighted_mean_boxes(one.particles[None], one.particle_weights[None])[0], one.box, atol=1e-3)
+
+
+def test_recorded_particles_in_a_batch(clip):
+    frames = clip.frames[:6]
+    batch = TrackerParams(*(jnp.full((2,), v, jnp.float32) for v in PRM))._replace(lam=jnp.asarray([10.0, 40.0]))
+    _, ib = track_batch(jax.random.key(3), REC, batch, frames, clip.boxes[0])
+    assert ib.particles.shape == (2, 6, 32, 4) and ib.particle_weights.shape == (2, 6, 32)
+    _, one = track(jax.random.key(3), REC, PRM._replace(lam=40.0), frames, clip.boxes[0])
+    np.testing.assert_allclose(ib.particles[1], one.particles, atol=2e-3)
+    np.testing.assert_allclose(_weighted_mean_boxes(ib.particles, ib.particle_weights)[:, 1:], ib.box[:, 1:], atol=1e-3)

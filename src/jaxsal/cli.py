@@ -109,10 +109,10 @@ def _parser() -> argparse.ArgumentParser:
 # --------------------------------------------------------------------------- commands
 
 
-def _config_params(args, mode=None):
+def _config_params(args, mode=None, *, record_particles=False):
     from jaxsal.config import TrackerParams, config_for
 
-    return config_for(mode or args.mode, n_particles=args.particles), TrackerParams()
+    return config_for(mode or args.mode, n_particles=args.particles, record_particles=record_particles), TrackerParams()
 
 
 def _enable_compile_cache():
@@ -126,11 +126,14 @@ def _enable_compile_cache():
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
-def _annotated(frames, res, gt=None, *, inset=True, chunk=32):
-    """Annotated RGB frames; with ``inset`` the fused saliency map (eq. 9) top-right."""
+def _annotated(frames, res, gt=None, *, inset=True, particles=True, chunk=32):
+    """Annotated RGB frames; with ``inset`` the fused saliency map (eq. 9) top-right; with
+    ``particles`` each frame's particle centres, sized by weight, when ``res.info`` recorded
+    them (``TrackerConfig.record_particles``)."""
     from jaxsal.saliency import fused_saliency_batch
     from jaxsal.video import draw_frame
 
+    cloud, weights = (res.info.particles, res.info.particle_weights) if particles else (None, None)
     prev = None
     for start in range(0, len(frames), chunk):
         block = frames[start : start + chunk]
@@ -141,7 +144,9 @@ def _annotated(frames, res, gt=None, *, inset=True, chunk=32):
         for i, f in enumerate(block):
             t = start + i
             yield draw_frame(f, res.boxes[t], confidence=float(res.info.confidence[t]), lost=bool(res.info.lost[t]),
-                             gt=None if gt is None else gt[t], saliency=None if maps is None else maps[i], index=t + 1)
+                             gt=None if gt is None else gt[t], saliency=None if maps is None else maps[i],
+                             particles=None if cloud is None else cloud[t],
+                             particle_weights=None if weights is None else weights[t], index=t + 1)
 
 
 def cmd_demo(args) -> int:
@@ -153,7 +158,7 @@ def cmd_demo(args) -> int:
     from jaxsal.video import write_video
 
     clip = synthetic_clip(seed=0, n_frames=args.frames)
-    config, params = _config_params(args)
+    config, params = _config_params(args, record_particles=True)  # the video draws them
     res = run_sequence(jax.random.key(args.seed), config, params, clip.frames, clip.boxes[0])
     ev = metrics.evaluate(res.boxes, clip.boxes, res.frame_times)
     out = Path(args.out)
@@ -186,7 +191,8 @@ def cmd_track(args) -> int:
         check_box(seq.init_box, *frames.shape[1:3])
     except ValueError as exc:
         raise CLIError(f"{'--init' if args.init is not None else args.input}: initial {exc}") from None
-    config, params = _config_params(args)
+    # Only the annotated video needs the particles (T x N x 5 floats): record them just then.
+    config, params = _config_params(args, record_particles=bool(args.video))
     res = run_sequence(jax.random.key(args.seed), config, params, frames, seq.init_box)
     print(f"{seq.name}: {len(frames)} frames, mode {args.mode}, N={args.particles}: FPS {res.fps:.0f} (compile {res.compile_seconds:.1f}s), "
           f"lost in {int(np.sum(res.info.lost))} frames")

@@ -62,6 +62,10 @@ class TrackerConfig:
       svm_iters: warm-started SMO pair updates per frame.
       redetect: saliency peaks scored per frame for §3 (4)'s re-detection
         (0: off); each becomes a candidate that replaces a weakest particle.
+      record_particles: also return every frame's particle cloud in
+        :attr:`Info.particles` and :attr:`Info.particle_weights` (``N`` boxes
+        and weights per frame: memory ``T x N x 5`` floats; the command
+        line's ``--video`` turns it on to draw them). Off, both are ``None``.
     """
 
     n_particles: int = 256
@@ -77,6 +81,7 @@ class TrackerConfig:
     svm_budget: int = 0
     svm_iters: int = 8
     redetect: int = 0
+    record_particles: bool = False
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -99,6 +104,9 @@ class TrackerConfig:
             raise ValueError(f"ring must be 0 (off) or a scale > 1, got {self.ring}")
         if self.color_long_side < 0:
             raise ValueError(f"color_long_side must be >= 0, got {self.color_long_side}")
+        if not isinstance(self.record_particles, (bool, np.bool_)):
+            raise TypeError(f"record_particles must be True or False, got {self.record_particles!r}")
+        object.__setattr__(self, "record_particles", bool(self.record_particles))
         object.__setattr__(self, "color_bins", tuple(int(b) for b in self.color_bins))
 
     @property
@@ -366,6 +374,16 @@ class Info(NamedTuple):
       svm_score: ASVM decision value at the estimate (0 without an ASVM).
       learned: whether the ASVM learned from this frame.
       redetected: whether a re-detection candidate carries most of the weight.
+      particles: ``None`` unless ``TrackerConfig.record_particles``: the
+        ``(N, 4)`` particle boxes ``(cx, cy, w, h)`` (0-based continuous, the
+        tracker's internal convention, not OTB's) whose weighted mean is this
+        frame's estimate, i.e. after the dynamics, re-detection and weighting
+        and before resampling. Frame 0 of :func:`jaxsal.tracker.track` holds
+        the initial cloud (whose mean is near, not at, the given box).
+      particle_weights: ``None`` unless ``record_particles``: their ``(N,)``
+        normalised weights (summing to 1). The estimate is the weighted mean
+        of ``(cx, cy, log w, log h)``: ``cx = sum(weights * particles[:, 0])``,
+        ``w = exp(sum(weights * log(particles[:, 2])))``.
     """
 
     box: jax.Array
@@ -379,6 +397,8 @@ class Info(NamedTuple):
     svm_score: jax.Array
     learned: jax.Array
     redetected: jax.Array
+    particles: jax.Array | None = None
+    particle_weights: jax.Array | None = None
 
 
 def xywh_to_cxcywh(box: ArrayLike) -> jax.Array:

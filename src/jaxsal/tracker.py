@@ -285,6 +285,8 @@ def _step_core(key, config: TrackerConfig, params: TrackerParams, state: Tracker
         learned=learned,
         redetected=redetected,
     )
+    if config.record_particles:  # the cloud whose weighted mean is ``est``: before resampling
+        info = info._replace(particles=particle.boxes_from_states(x), particle_weights=jnp.exp(log_w))
     return new_state, info
 
 
@@ -485,6 +487,7 @@ def _run(key, config, params, frames, box, batched: bool, chunk_times: list | No
         state = jax.vmap(lambda p: _init_jit(keys[0], config, p, first, box_c, frame_hw, nxt))(params)
     else:
         state = _init_jit(keys[0], config, params, first, box_c, frame_hw, nxt)
+    state0 = state
     infos = []
     c = config.chunk
     for start in range(1, t_total, c):
@@ -506,17 +509,27 @@ def _run(key, config, params, frames, box, batched: bool, chunk_times: list | No
             tick = now
         axis = 1 if batched else 0
         infos.append(jax.tree_util.tree_map(lambda a: lax.slice_in_dim(a, 0, n, axis=axis), info))
-    return state, infos, box_c
+    lead = (jax.tree_util.tree_leaves(params)[0].shape[0],) if batched else ()
+    info0 = _first_info(box_c, lead, state0 if config.record_particles else None)
+    return state, [info0, *infos]
 
 
-def _first_info(box_c, lead=()):
+def _first_info(box_c, lead=(), state0: TrackerState | None = None):
+    """Frame 0's :class:`Info` (the given box); with ``state0``, the initial cloud as its particles."""
     one = lambda v, dt=jnp.float32: jnp.full(lead + (1,), v, dt)  # noqa: E731
-    return Info(
+    info = Info(
         box=jnp.broadcast_to(cxcywh_to_xywh(box_c), lead + (1, 4)),
         confidence=one(1.0), lost=one(False, bool), ess=one(jnp.nan), alpha=one(jnp.nan),
         rho_color=one(0.0), rho_saliency=one(0.0), updated=one(False, bool),
         svm_score=one(0.0), learned=one(False, bool), redetected=one(False, bool),
     )
+    if state0 is not None:
+        axis = len(lead)  # the frame axis, after a batch axis
+        info = info._replace(
+            particles=jnp.expand_dims(particle.boxes_from_states(state0.particles), axis),
+            particle_weights=jnp.expand_dims(jnp.exp(state0.log_weights), axis),
+        )
+    return info
 
 
 def track(
@@ -546,7 +559,10 @@ def track(
 
     Returns:
       ``(final_state, info)`` where every :class:`Info` field has a leading
-      axis ``T``; ``info.box[0]`` is the given box.
+      axis ``T``; ``info.box[0]`` is the given box. With
+      ``config.record_particles``, ``info.particles`` is ``(T, N, 4)`` and
+      ``info.particle_weights`` ``(T, N)`` (frame 0: the initial cloud);
+      otherwise both are ``None``.
 
     Example:
       >>> import jax
@@ -560,8 +576,8 @@ def track(
     params = _check_params(params)
     if any(np.ndim(v) != 0 for v in params):
         raise ValueError("track takes scalar TrackerParams; use track_batch for a batch")
-    state, infos, box_c = _run(key, config, params, frames, box, batched=False, chunk_times=chunk_times)
-    info = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a, axis=0), _first_info(box_c), *infos)
+    state, infos = _run(key, config, params, frames, box, batched=False, chunk_times=chunk_times)
+    info = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a, axis=0), *infos)
     return state, info
 
 
@@ -579,7 +595,6 @@ def track_batch(key: jax.Array, config: TrackerConfig, params: TrackerParams, fr
     sizes = {np.shape(v) for v in params}
     if len(sizes) != 1 or len(next(iter(sizes))) != 1:
         raise ValueError(f"track_batch needs every TrackerParams leaf of shape (P,), got shapes {sorted(sizes)}")
-    (p,) = next(iter(sizes))
-    state, infos, box_c = _run(key, config, params, frames, box, batched=True)
-    info = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a, axis=1), _first_info(box_c, (p,)), *infos)
+    state, infos = _run(key, config, params, frames, box, batched=True)
+    info = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a, axis=1), *infos)
     return state, info

@@ -1,4 +1,4 @@
-"""Annotated output video: the box, its confidence, a ``LOST`` marker, and a saliency inset.
+"""Annotated output video: the box, its confidence, a ``LOST`` marker, the particles and a saliency inset.
 
 Written with OpenCV's ``VideoWriter`` (MPEG-4 ``mp4v`` in an ``.mp4``, which
 ordinary players open; ``.avi`` gets MJPG). Frames are RGB in, converted to
@@ -21,6 +21,7 @@ __all__ = ["draw_frame", "write_video"]
 _GREEN = (40, 220, 60)
 _RED = (230, 40, 40)
 _GT = (250, 220, 40)
+_PARTICLE = (90, 160, 255)
 
 
 def _rect(img, box, color, thickness=2):
@@ -41,6 +42,7 @@ def draw_frame(
     gt=None,
     saliency: np.ndarray | None = None,
     particles: np.ndarray | None = None,
+    particle_weights: np.ndarray | None = None,
     index: int | None = None,
 ) -> np.ndarray:
     """Draw one annotated frame (RGB uint8 in and out).
@@ -51,15 +53,27 @@ def draw_frame(
       confidence: shown as text; ``lost`` turns the box red and adds ``LOST``.
       gt: optional ground-truth box (drawn thin, yellow).
       saliency: optional ``(h, w)`` map in ``[0, 1]``, drawn as an inset top-right.
-      particles: optional ``(N, 2)`` particle centres ``(cx, cy)`` (0-based), drawn as dots.
+      particles: optional ``(N, 2)`` particle centres ``(cx, cy)`` (0-based; the
+        first two columns of ``(N, 4)`` boxes ``(cx, cy, w, h)`` are used), drawn as dots.
+      particle_weights: optional ``(N,)`` weights: a dot's radius grows from 1
+        to 3 pixels with its weight relative to the heaviest, and heavier dots
+        are drawn on top.
       index: frame number to print.
     """
     img = np.ascontiguousarray(frame.copy())
     height, width = img.shape[:2]
     if particles is not None:
-        for cx, cy in np.asarray(particles)[:, :2]:
+        centres = np.asarray(particles, np.float64)[:, :2]
+        radii = np.ones(len(centres), int)
+        if particle_weights is not None:
+            w = np.nan_to_num(np.asarray(particle_weights, np.float64), nan=0.0)
+            order = np.argsort(w, kind="stable")
+            centres, w = centres[order], w[order]
+            if w.size and w[-1] > 0:
+                radii = 1 + np.rint(2 * np.clip(w / w[-1], 0, 1)).astype(int)
+        for (cx, cy), r in zip(centres, radii):
             if np.isfinite(cx) and np.isfinite(cy):
-                cv2.circle(img, (int(cx), int(cy)), 1, (90, 160, 255), -1)
+                cv2.circle(img, (int(cx), int(cy)), int(r), _PARTICLE, -1)
     if gt is not None:
         _rect(img, gt, _GT, 1)
     color = _RED if lost else _GREEN
