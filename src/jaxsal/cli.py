@@ -1,4 +1,4 @@
-"""The ``jaxsal`` command line: ``demo``, ``track``, ``eval``, ``saliency``.
+"""The ``jaxsal`` command line: ``demo``, ``track``, ``eval``, ``sweep``, ``saliency``.
 
 Every bad input (missing or unreadable files, malformed ground truth, a bad
 ``--init``, out-of-range options) ends with one line ``jaxsal: error: ...``
@@ -99,6 +99,22 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--sequences", nargs="+", help="only these targets (names as listed)")
     e.add_argument("--plot", metavar="DIR", help="write OTB-style success / precision plots (overall and per attribute) here; needs matplotlib")
 
+    w = sub.add_parser("sweep", help="evaluate many tracker configurations (grid or random search) on a dataset folder")
+    w.add_argument("dataset", help="folder of sequences (OTB layout)")
+    w.add_argument("--grid", required=True, metavar="FILE", help="sweep file (TOML; see examples/sweep.toml)")
+    w.add_argument("--random", type=_positive_int("--random"), metavar="K", help="sample K configurations instead of the grid")
+    w.add_argument("--seed", type=_nonneg_int("--seed"), default=0, help="seed of --random (the tracker's is tracker_seed in the file)")
+    w.add_argument("--out", default="sweep", help="results folder (default ./sweep); a rerun skips what is done there")
+    w.add_argument("--batch", type=_positive_int("--batch"), help="configurations per compiled call (default: the file's batch)")
+    w.add_argument("--top", type=_positive_int("--top"), default=5, help="print the best K configurations (default 5)")
+    w.add_argument("--per-frame", action="store_true", help="also store per-frame IoU of every (configuration, sequence)")
+    w.add_argument("--plot", metavar="DIR", help="write the mean metric against each swept parameter here; needs matplotlib")
+    w.add_argument("--distributed", action="store_true",
+                   help="join a multi-process JAX job (jax.distributed.initialize; SLURM and other clusters are detected)")
+    w.add_argument("--coordinator", metavar="HOST:PORT", help="with --distributed: process 0's address (default: detected, or $JAX_COORDINATOR_ADDRESS)")
+    w.add_argument("--num-processes", type=_positive_int("--num-processes"), help="with --distributed: the number of processes")
+    w.add_argument("--process-id", type=_nonneg_int("--process-id"), help="with --distributed: this process's id")
+
     s = sub.add_parser("saliency", help="write the colour, intensity, motion and fused saliency maps (eqs. 6-9)")
     s.add_argument("input", nargs="?", help="image, video, or frame folder (default: a built-in synthetic clip)")
     s.add_argument("--out", default="jaxsal-saliency", help="output folder (default ./jaxsal-saliency)")
@@ -115,15 +131,16 @@ def _config_params(args, mode=None, *, record_particles=False):
     return config_for(mode or args.mode, n_particles=args.particles, record_particles=record_particles), TrackerParams()
 
 
-def _enable_compile_cache():
-    """JAX's persistent compilation cache, so a second run of the same shapes compiles nothing."""
+def _enable_compile_cache(every: bool = False):
+    """JAX's persistent compilation cache, so a second run of the same shapes compiles nothing
+    (``every``: cache even programs that compile in under a second, as a sweep wants)."""
     import jax
 
     from jaxsal.datasets import cache_root
 
     path = os.environ.get("JAXSAL_JAX_CACHE") or str(cache_root() / "xla")
     jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0 if every else 1.0)
 
 
 def _annotated(frames, res, gt=None, *, inset=True, particles=True, chunk=32):
@@ -274,6 +291,107 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def _start_distributed(args) -> None:
+    """``jax.distributed.initialize`` (gloo collectives on CPU) from the flags or the environment."""
+    import jax
+
+    if not args.distributed:
+        if args.coordinator or args.num_processes or args.process_id is not None:
+            raise CLIError("--coordinator, --num-processes and --process-id need --distributed")
+        return
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    try:
+        jax.distributed.initialize(args.coordinator, num_processes=args.num_processes, process_id=args.process_id)
+    except (ValueError, RuntimeError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CLIError(f"--distributed: cannot start: {msg}") from None
+
+
+def cmd_sweep(args) -> int:
+    import jax
+    from tqdm import tqdm
+
+    from jaxsal import datasets, sweep, sweepfile
+    from jaxsal.config import config_for
+
+    spec = sweepfile.load_sweep(args.grid)  # a bad file fails before JAX starts
+    if args.random is not None and args.random > sweepfile.MAX_CONFIGURATIONS:
+        raise CLIError(f"--random: at most {sweepfile.MAX_CONFIGURATIONS} configurations, got {args.random}")
+    configs = sweepfile.configurations(spec, args.random, args.seed)
+    valid, bad = sweepfile.split_valid(configs)
+    if args.plot:
+        from jaxsal.plots import PlotUnavailable, _pyplot
+
+        try:
+            _pyplot()
+        except PlotUnavailable as exc:
+            raise CLIError(f"--plot: {exc}") from None
+    seqs = datasets.list_sequences(args.dataset)
+    if spec.sequences:
+        names = {s.name for s in seqs}
+        missing = [n for n in spec.sequences if n not in names]
+        if missing:
+            raise CLIError(f"{args.grid}: [sweep] sequences: not in {args.dataset}: {', '.join(missing)}")
+        seqs = [s for s in seqs if s.name in set(spec.sequences)]
+    _start_distributed(args)
+    lead = jax.process_index() == 0
+    say = print if lead else (lambda *a, **k: None)
+    for _, _, reason in bad:
+        say(f"jaxsal: skipped {reason}", file=sys.stderr)
+    if not valid:
+        raise CLIError(f"{args.grid}: every configuration is invalid ({len(bad)} skipped)")
+    rows = [c for _, c in valid]
+    config = config_for(spec.mode, n_particles=spec.particles)
+    key = jax.random.key(spec.tracker_seed)
+    params = sweep.stack_params(rows)
+    batch = args.batch or spec.batch
+    mesh = sweep.config_mesh()
+    out = Path(args.out)
+    say(f"sweep: {len(rows)} configurations x {len(seqs)} sequences, mode {spec.mode}, N={spec.particles}, "
+        f"batch {batch}, {mesh.devices.size} device(s) in {jax.process_count()} process(es)")
+    bar = tqdm(total=0, desc="sweep", unit="cfg-frame", unit_scale=True, file=sys.stderr, disable=None if lead else True)
+
+    def plan(todo, done):
+        bar.total = todo
+        bar.refresh()
+        if done:
+            say(f"resuming: {done} configuration-frames already in {out}/runs", file=sys.stderr)
+
+    res = sweep.evaluate_params(key, config, params, seqs, mesh=mesh, batch=batch, per_frame=args.per_frame,
+                                store=out, progress=bar.update, on_sequence=lambda n: bar.set_postfix_str(n), on_plan=plan)
+    bar.close()
+    table = sweep.table(res, rows, metric=spec.metric)
+    for r in table:  # rows carry the file's configuration index, not the valid-list position
+        r["config"] = valid[r["config"]][0]
+    st = res.stats
+    extra = {
+        "dataset": str(args.dataset), "sweep_file": str(args.grid), "mode": spec.mode, "particles": spec.particles,
+        "tracker_seed": spec.tracker_seed, "random": args.random, "seed": args.seed, "metric": spec.metric,
+        "swept": list(spec.swept), "sequences": res.sequences, "devices": int(mesh.devices.size),
+        "processes": jax.process_count(), "stats": st.as_dict(),
+        "skipped": [{"config": i, "params": c, "reason": why} for i, c, why in bad],
+    }
+    if lead:
+        csv_path, json_path = sweep.write_tables(out, table, extra)
+    m = f"mean_{spec.metric}"
+    say(f"\n{'rank':>4} {'config':>6} {'AUC':>6} {'P@20':>6}  parameters")
+    for r in table[: args.top]:
+        say(f"{r['rank']:>4} {r['config']:>6} {r['mean_auc']:6.3f} {r['mean_precision_20']:6.3f}  "
+            f"{sweepfile.describe({k: r[k] for k in spec.order})}")
+    say(f"\nbest by {m}: config {table[0]['config']} ({table[0][m]:.3f})")
+    say(f"compile {st.compile_seconds:.1f}s ({st.programs} programs, {st.cache_hits} from the persistent cache), "
+        f"run {st.run_seconds:.1f}s ({st.config_frames} configuration-frames"
+        f"{f', {st.config_frames / st.run_seconds:.0f}/s' if st.config_frames and st.run_seconds > 0 else ''})")
+    if lead:
+        if args.plot:
+            from jaxsal.plots import sweep_plots
+
+            written = sweep_plots(table, list(spec.swept), args.plot, metric=spec.metric)
+            say(f"plots: {len(written)} PNG files in {args.plot}")
+        say(f"results: {csv_path}, {json_path}")
+    return 0
+
+
 def cmd_saliency(args) -> int:
     import cv2
 
@@ -318,10 +436,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from jaxsal.datasets import DataError
 
-    commands = {"demo": cmd_demo, "track": cmd_track, "eval": cmd_eval, "saliency": cmd_saliency}
+    commands = {"demo": cmd_demo, "track": cmd_track, "eval": cmd_eval, "sweep": cmd_sweep, "saliency": cmd_saliency}
     try:
         if args.command != "saliency":
-            _enable_compile_cache()
+            _enable_compile_cache(every=args.command == "sweep")
         return commands[args.command](args)
     except (DataError, CLIError) as exc:
         print(f"jaxsal: error: {exc}", file=sys.stderr)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+
+import numpy as np
 
 from jaxsal.metrics import PRECISION_THRESHOLDS, SUCCESS_THRESHOLDS
 
-__all__ = ["PlotUnavailable", "otb_plots"]
+__all__ = ["PlotUnavailable", "otb_plots", "sweep_plots"]
 
 
 class PlotUnavailable(RuntimeError):
@@ -58,6 +60,49 @@ def otb_plots(curves: Mapping[str, Mapping], out: str | Path, *, title: str = ""
         ax.legend(fontsize=7, loc="upper right" if kind == "success" else "lower right")
         fig.tight_layout()
         path = out / f"{prefix}{kind}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def sweep_plots(rows: Sequence[Mapping], params: Sequence[str], out: str | Path, *, metric: str = "auc") -> list[Path]:
+    """Mean ``metric`` against each swept parameter, one PNG per parameter.
+
+    Args:
+      rows: :func:`jaxsal.sweep.table` rows (``mean_<metric>`` and the parameter values).
+      params: the swept parameter names.
+      out: folder for ``sweep_<param>.png``.
+
+    Every configuration is a dot; the line joins, for each value of the
+    parameter, the best configuration with that value (the other parameters
+    at their best), so a flat line means the parameter does not matter.
+    """
+    plt = _pyplot()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    key = f"mean_{metric}"
+    label = {"auc": "mean AUC", "precision_20": "mean P@20", "success_50": "mean success@0.5"}.get(metric, key)
+    written = []
+    for name in params:
+        xs = np.asarray([r[name] for r in rows], np.float64)
+        ys = np.asarray([r[key] for r in rows], np.float64)
+        fig, ax = plt.subplots(figsize=(5, 3.8))
+        ax.scatter(xs, ys, s=14, alpha=0.6, label="configurations")
+        ux = np.unique(xs)
+        if len(ux) < len(xs):  # a grid axis: best per value
+            ax.plot(ux, [ys[xs == u].max() for u in ux], "-o", color="C1", ms=4, label="best per value")
+        if len(ux) > 2 and ux.min() > 0 and ux.max() / ux.min() > 20:
+            ax.set_xscale("log")
+        best = int(np.argmax(ys))
+        ax.scatter([xs[best]], [ys[best]], marker="*", s=120, color="C3", zorder=3, label=f"best {ys[best]:.3f}")
+        ax.set_xlabel(name)
+        ax.set_ylabel(label)
+        ax.set_title(f"{label} against {name} ({len(rows)} configurations)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = out / f"sweep_{name}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
         written.append(path)

@@ -80,6 +80,8 @@ __all__ = [
     "evaluate_params",
     "stack_params",
     "sweep_sequence",
+    "table",
+    "write_tables",
 ]
 
 AXIS = "config"
@@ -458,6 +460,7 @@ def evaluate_params(
     load_frames: Callable | None = None,
     progress: Callable[[int], None] | None = None,
     on_sequence: Callable[[str], None] | None = None,
+    on_plan: Callable[[int, int], None] | None = None,
 ) -> SweepResult:
     """Evaluate ``P`` parameter settings on every sequence (OTB one-pass evaluation).
 
@@ -474,6 +477,8 @@ def evaluate_params(
       load_frames: ``seq -> (T, H, W, 3) uint8`` (default :func:`jaxsal.datasets.load_frames`).
       progress: called with configuration-frames done, after each chunk.
       on_sequence: called with each sequence's name before it runs.
+      on_plan: called once, before any work, with the configuration-frames
+        to run and those already in ``store`` (for a progress bar's total).
 
     Returns:
       :class:`SweepResult`.
@@ -498,8 +503,9 @@ def evaluate_params(
     n_seq = len(seqs)
     auc, prec, succ = (np.full((n_rows, n_seq), np.nan) for _ in range(3))
     iou = [[None] * n_seq for _ in range(n_rows)] if per_frame else None
-    for si in range(n_seq):  # programs are kept per frame size: each size compiles once per process
-        seq = seqs[si]
+    stored: list[dict[int, dict]] = []
+    done = np.zeros((n_seq, n_rows), bool)
+    for si, seq in enumerate(seqs):  # what an earlier run finished
         recs: dict[int, dict] = {}
         if root is not None:
             folder = root / "runs" / _safe(seq.name)
@@ -507,13 +513,19 @@ def evaluate_params(
                 rec = _load_done(folder / f"{cid}.json", per_frame)
                 if rec is not None:
                     recs[p] = rec
-        done = np.zeros(n_rows, bool)
-        done[list(recs)] = True
-        if jax.process_count() > 1:  # every process skips the same batches
-            from jax.experimental import multihost_utils
+        stored.append(recs)
+        done[si, list(recs)] = True
+    if jax.process_count() > 1:  # every process skips the same batches
+        from jax.experimental import multihost_utils
 
-            done = np.asarray(multihost_utils.broadcast_one_to_all(done))
-        todo = [b for b in batches if not done[b].all()]
+        done = np.asarray(multihost_utils.broadcast_one_to_all(done))
+    todos = [[b for b in batches if not done[si, b].all()] for si in range(n_seq)]
+    if on_plan is not None:
+        steps = [max(s.num_frames - 1, 0) for s in seqs]
+        todo_cf = sum(len(np.concatenate(t)) * n for t, n in zip(todos, steps) if t)
+        on_plan(todo_cf, n_rows * sum(steps) - todo_cf)
+    for si in range(n_seq):  # programs are kept per frame size: each size compiles once per process
+        seq, recs, todo = seqs[si], stored[si], todos[si]
         if todo:
             if on_sequence is not None:
                 on_sequence(seq.name)
@@ -534,3 +546,44 @@ def evaluate_params(
                 iou[p][si] = np.asarray([np.nan if v is None else v for v in rec["iou"]], np.float64)
     stats.run_seconds = time.perf_counter() - t_start - stats.compile_seconds
     return SweepResult([s.name for s in seqs], auc, prec, succ, ids, iou, stats)
+
+
+# --------------------------------------------------------------------------- tables
+
+
+def table(result: SweepResult, configs: Sequence[Mapping[str, float]], *, metric: str = "auc") -> list[dict]:
+    """One row per configuration, best first: its index, id, swept values, mean
+    AUC / P@20 / success@0.5 over the sequences and the per-sequence ``metric``."""
+    if metric not in ("auc", "precision_20", "success_50"):
+        raise ValueError(f"metric must be auc, precision_20 or success_50, got {metric!r}")
+    rows = []
+    for p, cfg in enumerate(configs):
+        row = {"rank": 0, "config": p, "id": result.ids[p], **{k: float(v) for k, v in cfg.items()},
+               "mean_auc": float(np.mean(result.auc[p])), "mean_precision_20": float(np.mean(result.precision_20[p])),
+               "mean_success_50": float(np.mean(result.success_50[p]))}
+        row.update({f"{metric}:{name}": float(getattr(result, metric)[p, s]) for s, name in enumerate(result.sequences)})
+        rows.append(row)
+    rows.sort(key=lambda r: (-r[f"mean_{metric}"], r["config"]))
+    for i, r in enumerate(rows):
+        r["rank"] = i + 1
+    return rows
+
+
+def write_tables(out: str | Path, rows: Sequence[Mapping], extra: Mapping) -> tuple[Path, Path]:
+    """Write ``rows`` (from :func:`table`) as ``out/results.csv`` and, with
+    ``extra`` (the sweep's settings, skipped configurations, timings) and the
+    best row, ``out/results.json``; both atomically."""
+    import csv
+    import io
+
+    out = Path(out)
+    buf = io.StringIO()
+    fields = list(dict.fromkeys(k for r in rows for k in r))
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    csv_path = metrics.atomic_write_text(out / "results.csv", buf.getvalue())
+    doc = {**extra, "best": rows[0] if rows else None, "configurations": list(rows)}
+    json_path = metrics.write_report(out / "results.json", doc)
+    return csv_path, json_path

@@ -1,0 +1,204 @@
+"""Benchmark of evaluation sweeps (GitHub issue 6): configuration-frames per second.
+
+On a real sequence (default: OTB Couple, 320x240, the first 65 frames = init +
+two 32-frame chunks) with the default ``full`` tracker (N = 256):
+
+* **batched**: :func:`jaxsal.sweep.sweep_sequence` with ``P`` configurations in
+  one compiled call (``P`` in {1, 8, 64, 256}); compile timed apart (first
+  call), then the median of ``--reps`` timed calls;
+* **sequential**: the same ``P`` configurations one after another through
+  :func:`jaxsal.tracker.track` in the same process (warmed up first, so no
+  compile is timed), the total over all ``P``;
+* ratio = sequential time / batched time (= the throughput ratio);
+* memory: the process's peak RSS (each ``P`` runs in its own process) and XLA's
+  ``memory_analysis()`` of the compiled step program (arguments + outputs +
+  temporaries);
+* the ``P = 64`` sweep on 4 forced CPU devices
+  (``--xla_force_host_platform_device_count=4``) vs 1, each in its own process.
+
+Target (issue 6, this 2-core CPU): at P = 64, >= 5x the sequential throughput.
+
+    /work/main/.venv/bin/python experiments/bench_sweep.py [--quick]
+
+Writes experiments/results/bench_sweep.{md,json} (``--quick``: a smoke run of
+P in {1, 8} with 1 rep, written to /tmp).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+DATA = HERE.parent.parent / "shared" / "data" / "otb"
+
+
+def _configs(p: int, seed: int = 0) -> list[dict]:
+    """``p`` settings around the defaults (the kind of random search a sweep runs)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    return [
+        {
+            "lam": float(rng.uniform(8, 30)),
+            "gamma": float(rng.uniform(0, 4)),
+            "sigma_pos": float(rng.uniform(0.1, 0.35)),
+            "update_rate": float(rng.uniform(0.02, 0.2)),
+        }
+        for _ in range(p)
+    ]
+
+
+def child(args) -> dict:
+    """One measurement in this process (``XLA_FLAGS`` already set by the parent)."""
+    import jax
+    import numpy as np
+
+    from jaxsal import datasets, sweep
+    from jaxsal.config import TrackerParams, config_for
+    from jaxsal.tracker import track
+
+    seq = next(s for s in datasets.list_sequences(DATA) if s.name == args.sequence)
+    frames = np.asarray(datasets.load_frames(seq)[: args.frames])
+    box = seq.init_box
+    config = config_for("full", n_particles=args.particles)
+    rows = _configs(args.p)
+    params = sweep.stack_params(rows)
+    key = jax.random.key(0)
+    out = {"p": args.p, "devices": len(jax.devices()), "frames": int(frames.shape[0]), "sequence": seq.name,
+           "frame_size": f"{frames.shape[2]}x{frames.shape[1]}"}
+
+    stats = sweep.SweepStats()
+    t0 = time.perf_counter()
+    sweep.sweep_sequence(key, config, params, frames, box, batch=args.p, stats=stats)
+    out["batched_first_call_s"] = time.perf_counter() - t0
+    out["compile_s"] = stats.compile_seconds
+    times = []
+    for _ in range(args.reps):
+        t0 = time.perf_counter()
+        boxes = sweep.sweep_sequence(key, config, params, frames, box, batch=args.p)
+        times.append(time.perf_counter() - t0)
+    out["batched_s"] = float(np.median(times))
+    out["batched_all_s"] = times
+    steps = [v for k, v in sweep._PROGRAMS.items() if k[0] == "steps"]
+    if steps:
+        try:
+            ma = steps[0].memory_analysis()
+            out["xla_step_bytes"] = int(ma.argument_size_in_bytes + ma.output_size_in_bytes + ma.temp_size_in_bytes)
+        except (AttributeError, RuntimeError, NotImplementedError) as exc:  # best effort on some backends
+            out["xla_step_bytes_error"] = repr(exc)
+    n_cf = args.p * (frames.shape[0] - 1)
+    out["batched_cfps"] = n_cf / out["batched_s"]
+    if args.sequential:
+        base = TrackerParams()
+        jax.block_until_ready(track(key, config, base._replace(**rows[0]), frames, box)[1])  # compile
+        t0 = time.perf_counter()
+        seq_boxes = []
+        for r in rows:
+            _, info = track(key, config, base._replace(**r), frames, box)
+            seq_boxes.append(np.asarray(info.box))
+        out["sequential_s"] = time.perf_counter() - t0
+        out["sequential_cfps"] = n_cf / out["sequential_s"]
+        out["ratio"] = out["sequential_s"] / out["batched_s"]
+        out["max_box_diff_px"] = float(np.nanmax(np.abs(np.stack(seq_boxes) - boxes)))
+    out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return out
+
+
+def run_child(p: int, devices: int, args, sequential: bool) -> dict:
+    env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
+    cmd = [sys.executable, __file__, "--child", "--p", str(p), "--reps", str(args.reps), "--frames", str(args.frames),
+           "--sequence", args.sequence, "--particles", str(args.particles)]
+    if sequential:
+        cmd.append("--sequential")
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        raise SystemExit(f"child P={p} devices={devices} failed:\n{res.stderr[-3000:]}")
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    print(json.dumps(out), flush=True)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--p", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--sequential", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--frames", type=int, default=65)
+    ap.add_argument("--sequence", default="Couple")
+    ap.add_argument("--particles", type=int, default=256)
+    args = ap.parse_args()
+    if args.child:
+        print(json.dumps(child(args)))
+        return
+    import jax
+    import jaxlib
+    import numpy as np
+
+    if args.quick:
+        args.reps = 1
+    ps = [1, 8] if args.quick else [1, 8, 64, 256]
+    load0 = os.getloadavg()
+    t_start = time.time()
+    rows = [run_child(p, 1, args, sequential=True) for p in ps]
+    p_dev = 8 if args.quick else 64
+    dev = [run_child(p_dev, d, args, sequential=False) for d in (1, 4)]
+    load1 = os.getloadavg()
+    meta = {
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs",
+        "python": platform.python_version(), "jax": jax.__version__, "jaxlib": jaxlib.__version__,
+        "numpy": np.__version__, "loadavg_start": load0, "loadavg_end": load1,
+        "wall_s": time.time() - t_start,
+        "source": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=HERE, check=False).stdout.strip(),
+    }
+    result = {"meta": meta, "p_rows": rows, "devices": dev, "args": vars(args)}
+    out_dir = Path("/tmp") if args.quick else HERE / "results"
+    (out_dir / "bench_sweep.json").write_text(json.dumps(result, indent=2))
+    r0 = rows[0]
+    lines = [
+        "# Sweep benchmark (issue 6)",
+        "",
+        (f"`python experiments/bench_sweep.py` on {meta['machine']}, Python {meta['python']}, jax {meta['jax']}, "
+         f"source {meta['source']}, {meta['date']}; load average {load0[0]:.2f} at the start, {load1[0]:.2f} at the end."),
+        "",
+        (f"Sequence {r0['sequence']} ({r0['frame_size']}), first {r0['frames']} frames, mode `full`, N = {args.particles}; "
+         "configurations drawn around the defaults (lam, gamma, sigma_pos, update_rate). "
+         "Batched = `jaxsal.sweep.sweep_sequence` (one compiled call per chunk for all P, features once); "
+         "sequential = the same P through `jaxsal.tracker.track` one after another in the same process, after a warm-up. "
+         f"Batched time is the median of {args.reps} calls after the compiling one. Each P runs in its own process (peak RSS)."),
+        "",
+        "| P | batched cfg-frames/s | sequential cfg-frames/s | ratio | compile s | peak RSS MiB | XLA step program MiB | max box diff px |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        xla = r.get("xla_step_bytes")
+        lines.append(
+            f"| {r['p']} | {r['batched_cfps']:.0f} | {r['sequential_cfps']:.0f} | {r['ratio']:.2f}x | {r['compile_s']:.1f} | "
+            f"{r['peak_rss_mib']:.0f} | {'' if xla is None else f'{xla / 2**20:.0f}'} | {r['max_box_diff_px']:.2g} |")
+    lines += [
+        "",
+        f"Same sweep (P = {p_dev}) on forced CPU devices, each in its own process:",
+        "",
+        "| devices | batched cfg-frames/s | compile s | peak RSS MiB |",
+        "|---|---|---|---|",
+    ]
+    for r in dev:
+        lines.append(f"| {r['devices']} | {r['batched_cfps']:.0f} | {r['compile_s']:.1f} | {r['peak_rss_mib']:.0f} |")
+    lines += ["", f"4 devices / 1 device throughput: {dev[1]['batched_cfps'] / dev[0]['batched_cfps']:.2f}x", ""]
+    (out_dir / "bench_sweep.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
