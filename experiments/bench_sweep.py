@@ -137,9 +137,15 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=65)
     ap.add_argument("--sequence", default="Couple")
     ap.add_argument("--particles", type=int, default=256)
+    ap.add_argument("--report-only", action="store_true", help="rewrite the .md from the committed .json")
     args = ap.parse_args()
     if args.child:
         print(json.dumps(child(args)))
+        return
+    out_dir = Path("/tmp") if args.quick else HERE / "results"
+    if args.report_only:
+        result = json.loads((out_dir / "bench_sweep.json").read_text())
+        report(result, out_dir)
         return
     import jax
     import jaxlib
@@ -163,8 +169,15 @@ def main() -> None:
         "source": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=HERE, check=False).stdout.strip(),
     }
     result = {"meta": meta, "p_rows": rows, "devices": dev, "args": vars(args)}
-    out_dir = Path("/tmp") if args.quick else HERE / "results"
     (out_dir / "bench_sweep.json").write_text(json.dumps(result, indent=2))
+    report(result, out_dir)
+
+
+def report(result: dict, out_dir: Path) -> None:
+    meta, rows, dev = result["meta"], result["p_rows"], result["devices"]
+    args = argparse.Namespace(**result["args"])
+    load0, load1 = meta["loadavg_start"], meta["loadavg_end"]
+    p_dev = dev[0]["p"]
     r0 = rows[0]
     lines = [
         "# Sweep benchmark (issue 6)",
@@ -196,6 +209,27 @@ def main() -> None:
     for r in dev:
         lines.append(f"| {r['devices']} | {r['batched_cfps']:.0f} | {r['compile_s']:.1f} | {r['peak_rss_mib']:.0f} |")
     lines += ["", f"4 devices / 1 device throughput: {dev[1]['batched_cfps'] / dev[0]['batched_cfps']:.2f}x", ""]
+    big = max(rows, key=lambda r: r["p"] if r["p"] <= 64 else -1)
+    t_seq = 1e3 / big["sequential_cfps"]
+    t_bat = 1e3 / big["batched_cfps"]
+    lines += [
+        "## Why the ratio is small on this CPU",
+        "",
+        (f"At P = {big['p']} a configuration-frame costs {t_bat:.2f} ms inside the batch and {t_seq:.2f} ms alone. "
+         f"What a batch shares (the frame features, the host loop, dispatch) is therefore at most "
+         f"{t_seq - t_bat:.2f} ms ({(t_seq - t_bat) / t_seq:.0%}) of a sequential frame, and no batch size can beat "
+         f"{t_seq / t_bat:.2f}x (Amdahl): the ratio is already there at P = 8. The rest is per-configuration work that "
+         "vmap cannot share: scoring 256 particles, i.e. three scatter-add histograms per particle "
+         "(colour, ring, saliency; about 0.5 ms for the colour one alone, ~5 ns per sample, "
+         "bench_features.md), the ASVM decision values and updates, resampling. It is compute-bound on 2 cores, "
+         "so P = 256 is no faster per configuration than P = 8 (its 1.3 GiB working set is slower). "
+         "The issue's 5x at P = 64 assumed an overhead-dominated step; it is not met here."),
+        "",
+        ("Max box diff: the same configuration in a batch and alone through `track` starts within 1e-5 px; "
+         "in full mode (ASVM + resampling) that round-off grows to pixels on some configurations, as any particle "
+         "filter's would; rows of a batch are still deterministic (tests/test_sweep.py)."),
+        "",
+    ]
     (out_dir / "bench_sweep.md").write_text("\n".join(lines))
     print("\n".join(lines))
 

@@ -5,10 +5,10 @@ import doctest
 import pytest
 
 import jaxsal
-from jaxsal import color, histogram, saliency, svm, tracker
+from jaxsal import color, histogram, saliency, svm, sweep, sweepfile, tracker
 
 
-@pytest.mark.parametrize("module", [jaxsal, color, histogram, saliency, tracker, svm], ids=lambda m: m.__name__)
+@pytest.mark.parametrize("module", [jaxsal, color, histogram, saliency, tracker, svm, sweep, sweepfile], ids=lambda m: m.__name__)
 def test_docstring_examples(module):
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
     assert result.failed == 0

@@ -16,12 +16,13 @@ Example:
     ((6, 4), (6,))
 """
 
-from jaxsal import color, datasets, histogram, metrics, particle, saliency, svm, synthetic, tracker
+from jaxsal import color, datasets, histogram, metrics, particle, saliency, svm, sweep, synthetic, tracker
 from jaxsal.color import hsi_bin_indices, rgb_to_hsi
 from jaxsal.config import TRACKER_MODES, Info, TrackerConfig, TrackerParams, TrackerState, config_for
 from jaxsal.histogram import bhattacharyya, bhattacharyya_distance, box_histogram, box_histograms
 from jaxsal.saliency import fused_saliency, fused_saliency_batch, motion, pft, saliency_maps
 from jaxsal.svm import ASVMClassifier
+from jaxsal.sweep import evaluate_params, sweep_sequence
 from jaxsal.tracker import init, step, track, track_batch
 
 __version__ = "0.1.0"
@@ -34,6 +35,7 @@ __all__ = [
     "particle",
     "saliency",
     "svm",
+    "sweep",
     "synthetic",
     "tracker",
     "rgb_to_hsi",
@@ -58,4 +60,6 @@ __all__ = [
     "step",
     "track",
     "track_batch",
+    "sweep_sequence",
+    "evaluate_params",
 ]

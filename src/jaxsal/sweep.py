@@ -300,6 +300,17 @@ def sweep_sequence(
 
     Returns:
       ``(P, T, 4)`` float64 OTB boxes per setting; ``[:, 0]`` is ``box``.
+
+    Example:
+      >>> import jax
+      >>> from jaxsal import sweep
+      >>> from jaxsal.config import config_for
+      >>> from jaxsal.synthetic import synthetic_clip
+      >>> clip = synthetic_clip(n_frames=6, height=48, width=64)
+      >>> params = sweep.stack_params([{"lam": 10.0}, {"lam": 25.0}, {"sigma_pos": 0.1}])
+      >>> cfg = config_for("color", n_particles=16, chunk=4)
+      >>> sweep.sweep_sequence(jax.random.key(0), cfg, params, clip.frames, clip.boxes[0]).shape
+      (3, 6, 4)
     """
     frames = np.asarray(frames) if not isinstance(frames, np.ndarray) else frames
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.shape[0] < 1:
