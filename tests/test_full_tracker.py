@@ -9,6 +9,7 @@ from jaxsal.config import TrackerParams, config_for
 from jaxsal.synthetic import synthetic_clip
 
 PRM = TrackerParams()
+REDETECT = PRM._replace(redetect_below=0.08, redetect_margin=0.0)  # re-detection on (it is off by default)
 SMALL = dict(n_particles=128, chunk=8)
 
 
@@ -47,11 +48,17 @@ def test_redetection_recovers_a_jump_that_fused_loses():
     clip = synthetic_clip(seed=4, n_frames=120, height=96, width=128, jump_at=20, occlusion=None)
     frames, gt = clip.frames[:24], clip.boxes[:24]
     _, fused = tracker.track(jax.random.key(0), config_for("fused", **SMALL), PRM, frames, gt[0])
-    _, full = tracker.track(jax.random.key(0), config_for("full", **SMALL), PRM, frames, gt[0])
+    _, full = tracker.track(jax.random.key(0), config_for("full", **SMALL), REDETECT, frames, gt[0])
     ef, eu = _centre_error(fused, gt), _centre_error(full, gt)
     assert np.all(ef[21:24] > 40)  # the motion model cannot follow a 64 px jump
     assert np.min(eu[21:24]) < 15  # a saliency peak on the target brought it back
     assert bool(np.any(full.redetected[20:24]))
+    # An unreachable verification margin turns re-detection off: the boxes are the never-re-detect ones.
+    _, strict = tracker.track(jax.random.key(0), config_for("full", **SMALL), REDETECT._replace(redetect_margin=100.0), frames, gt[0])
+    _, never = tracker.track(jax.random.key(0), config_for("full", **SMALL), REDETECT._replace(redetect_below=0.0), frames, gt[0])
+    assert not np.any(strict.redetected) and not np.any(never.redetected)
+    np.testing.assert_array_equal(np.asarray(strict.box), np.asarray(never.box))
+    assert np.all(_centre_error(never, gt)[21:24] > 40)
 
 
 def test_confidence_drops_during_full_occlusion():

@@ -183,9 +183,21 @@ class TrackerParams(NamedTuple):
       neg_distance: offset of the negative samples, in box sizes.
       learn_min_conf: the ASVM learns from a frame only when the confidence is at least this.
       redetect_below: re-detection runs when the last frame's confidence is
-        below this (1: every frame). Default 0.08, i.e. only when the tracker
-        is (nearly) lost: on the dev targets re-detecting every frame lowered
-        the mean AUC from 0.550 to 0.485 (2 seeds), 0.08 gave 0.523.
+        below this (1: every frame, 0: never). Default 0: on the six dev
+        targets no gate paid off (``experiments/sweeps/redetect_dev.toml``, a
+        5 x 5 grid with ``redetect_margin``; then 3 seeds,
+        ``experiments/results/select_defaults.md``: never 0.559 mean AUC,
+        0.04 with margin 0 0.544, the earlier 0.08 without verification
+        0.528), because saliency peaks on look-alikes win when the tracker is
+        unsure. For sequences with jumps or long occlusions, 0.04 with
+        ``redetect_margin = 0`` is the best gate of that grid; the synthetic
+        jump test uses 0.08.
+      redetect_margin: a re-detection candidate replaces a particle only when
+        its log-likelihood beats the best particle's by this much (and the
+        weakest particle's): a verification step, so an uncertain tracker does
+        not jump to a look-alike. -100: no verification (any candidate better
+        than the weakest particle enters); default 0, the best margin at
+        every gate of the dev grid.
     """
 
     lam: ArrayLike = 17.5
@@ -211,7 +223,8 @@ class TrackerParams(NamedTuple):
     svm_saliency_weight: ArrayLike = 0.94
     neg_distance: ArrayLike = 0.79
     learn_min_conf: ArrayLike = 0.48
-    redetect_below: ArrayLike = 0.08
+    redetect_below: ArrayLike = 0.0
+    redetect_margin: ArrayLike = 0.0
 
     def as_arrays(self) -> TrackerParams:
         """The same parameters as float32 JAX arrays (what the jitted core takes)."""
@@ -246,6 +259,7 @@ PARAM_RANGES: dict[str, tuple[float, float]] = {
     "neg_distance": (0.0, math.inf),
     "learn_min_conf": (0.0, 1.0),
     "redetect_below": (0.0, 1.0),
+    "redetect_margin": (-100.0, 100.0),
 }
 
 # Fields whose lower bound in PARAM_RANGES is exclusive (they must be > low).

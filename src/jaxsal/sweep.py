@@ -124,6 +124,7 @@ class SweepStats:
     config_frames: int = 0
 
     def as_dict(self) -> dict:
+        """The fields as a JSON-ready dict."""
         return dataclasses.asdict(self)
 
 

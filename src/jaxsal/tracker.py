@@ -38,7 +38,8 @@ Per frame (``step``), in the paper's §3 numbering:
     are added to the log-weights and normalised with logsumexp;
 (4) with ``redetect > 0`` and the last confidence below ``redetect_below``, boxes
     on the strongest saliency peaks (:mod:`jaxsal.redetect`) are scored the same
-    way and replace the weakest particles when they score higher;
+    way and replace the weakest particles when they score higher than those and
+    beat the best particle by ``redetect_margin`` (verification);
     the estimate is the weighted mean of the particle states (position
     arithmetically, width and height geometrically, i.e. in log space);
     the target models are blended towards the estimate's histograms with rate
@@ -222,7 +223,9 @@ def _step_core(key, config: TrackerConfig, params: TrackerParams, state: Tracker
         cand, valid = redetect.candidate_boxes(maps.saliency, config.redetect, maps.saliency_factor, state.box[2:])
         cs, _ = appearance.score_boxes(config, params, maps, cand, state.color_model, state.saliency_model, state.svm, alpha)
         prior = jax.nn.logsumexp(state.log_weights) - jnp.log(jnp.float32(config.n_particles))
-        cand_lw = jnp.where(valid & (state.confidence < params.redetect_below), prior + cs.loglik, -jnp.inf)
+        cand_ll = prior + cs.loglik
+        verified = cand_ll > jnp.max(log_w) + params.redetect_margin  # beats the best particle by the margin
+        cand_lw = jnp.where(valid & verified & (state.confidence < params.redetect_below), cand_ll, -jnp.inf)
         _, weakest = lax.top_k(-log_w, config.redetect)
         take = cand_lw > log_w[weakest]
         slots = jnp.where(take, weakest, config.n_particles)  # out of range: dropped
