@@ -154,7 +154,7 @@ def main(argv=None):
         "",
         f"`python experiments/ablation.py` on {report['date']}, {report['machine']} x{report['cpus']}, JAX {report['jax']}, "
         f"git {report['git']}, N = {args.particles}, seed {args.seed}, one default `TrackerParams` for every target "
-        f"(tuned on the dev targets {', '.join(DEV)} by experiments/tune.py). Load average {load0[0]:.1f} at the start and "
+        f"(tuned on the dev targets {', '.join(DEV)} by experiments/tune.py; the re-detection gate by the dev sweeps in experiments/sweeps/ and experiments/select_defaults.py). Load average {load0[0]:.1f} at the start and "
         f"{report['load_avg_end'][0]:.1f} at the end (shared machine: FPS are indicative). OpenCV rows: "
         "experiments/results/peers.md (same metrics, ok == False frames keep OpenCV's last box).",
         "",
