@@ -117,3 +117,9 @@ def test_docstring_example():
     for test in finder.find(config.param_problems, "param_problems", globs=vars(config)):
         runner.run(test)
     assert runner.failures == 0 and runner.tries > 0
+
+
+def test_values_are_checked_at_the_trackers_float32_precision():
+    assert param_problems({"lam": 1e39}) == ["lam = 1e+39 overflows float32 (the tracker's precision)"]
+    assert param_problems({"pft_sigma": 1e-46}) == ["pft_sigma = 1e-46 must be above 0 in float32"]
+    assert param_problems({"pft_sigma": 1e-6}) == []

@@ -143,3 +143,37 @@ def test_evaluate_params_scores_stores_and_resumes(tmp_path, clip, monkeypatch):
     assert loads == ["b"]
     np.testing.assert_array_equal(third.auc, res.auc)
     np.testing.assert_array_equal(third.iou[3][1], res.iou[3][1])
+
+
+def test_duplicates_run_once_and_stale_results_are_recomputed(tmp_path, clip):
+    from jaxsal.datasets import DataError, Sequence
+
+    seq = Sequence("a b", None, None, clip.boxes, (), clip.boxes[0], 10)  # a name that needs a safe folder
+    loads = []
+
+    def load(s):
+        loads.append(s.name)
+        return clip.frames
+
+    rows = [ROWS[0], ROWS[1], dict(ROWS[0])]
+    prm = sweep.stack_params(rows)
+    res = sweep.evaluate_params(jax.random.key(5), CFG, prm, [seq], batch=2, store=tmp_path, load_frames=load)
+    assert res.stats.duplicates == 1 and res.ids[0] == res.ids[2]
+    np.testing.assert_array_equal(res.auc[0], res.auc[2])
+    (folder,) = (tmp_path / "runs").iterdir()
+    assert folder.name.startswith("a_b-") and len(list(folder.iterdir())) == 2
+    # Another batch size moves results by round-off: the stored ones are not reused.
+    loads.clear()
+    sweep.evaluate_params(jax.random.key(5), CFG, prm, [seq], batch=1, store=tmp_path, load_frames=load)
+    assert loads == ["a b"]
+    # Edited ground truth: recomputed too.
+    gt = clip.boxes.copy()
+    gt[5] += 1.0
+    loads.clear()
+    edited = Sequence("a b", None, None, gt, (), clip.boxes[0], 10)
+    sweep.evaluate_params(jax.random.key(5), CFG, prm, [edited], batch=1, store=tmp_path, load_frames=load)
+    assert loads == ["a b"]
+    # A start box outside the frames is a DataError naming the sequence.
+    far = Sequence("far", None, None, np.tile([500.0, 500.0, 10.0, 10.0], (10, 1)), (), np.array([500.0, 500.0, 10.0, 10.0]), 10)
+    with pytest.raises(DataError, match="far: initial box"):
+        sweep.evaluate_params(jax.random.key(5), CFG, prm, [far], load_frames=load)

@@ -3,6 +3,7 @@ one-line errors, a real kill and resume, and the persistent compilation cache.""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -112,6 +113,14 @@ def test_sweep_argument_errors(data, tmp_path, capsys):
     _one_line_error(capsys, "need --distributed")
     assert main(["sweep", str(tmp_path / "nodata"), "--grid", str(grid)]) == 2
     _one_line_error(capsys, "nodata")
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    assert main(["sweep", str(root), "--grid", str(grid), "--out", str(blocker / "out")]) == 2
+    _one_line_error(capsys, "--out")
+    with pytest.raises(SystemExit) as e:
+        main(["sweep", str(root), "--grid", str(grid), "--distributed", "--coordinator", "host0"])
+    assert e.value.code == 2
+    assert "HOST:PORT" in capsys.readouterr().err
 
 
 def _sweep_cmd(root, grid, out):
@@ -139,6 +148,33 @@ def test_killed_sweep_resumes_to_the_same_results(data, tmp_path):
     again = subprocess.run(_sweep_cmd(root, grid, out), env=env, capture_output=True, text=True, timeout=300, check=False)
     assert again.returncode == 0, again.stderr[-2000:]
     assert "resuming" in again.stderr
+    # Same shapes as the first run: every program comes from JAX's persistent compilation cache.
+    m = re.search(r"\((\d+) programs, (\d+) from the persistent cache\)", again.stdout)
+    assert m and int(m.group(1)) > 0 and m.group(1) == m.group(2), again.stdout
     assert (out / "results.csv").read_text() == (tmp_path / "full" / "results.csv").read_text()
     a = json.loads((out / "results.json").read_text())["configurations"]
     assert a == json.loads((tmp_path / "full" / "results.json").read_text())["configurations"]
+
+
+def test_two_processes_on_loopback_write_what_one_process_does(data, tmp_path):
+    """`jaxsal sweep --distributed`, 2 processes x 1 device with gloo, against 1 process with 2 devices
+    (the same 2-device mesh): identical tables, written once by process 0."""
+    import socket
+
+    root, grid = data
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    one = subprocess.run(_sweep_cmd(root, grid, tmp_path / "one"), capture_output=True, text=True, timeout=300, check=False,
+                         env={**env, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
+    assert one.returncode == 0, one.stderr[-2000:]
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    dist = ["--distributed", "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]
+    env1 = {**env, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
+    procs = [subprocess.Popen([*_sweep_cmd(root, grid, tmp_path / "two"), *dist, "--process-id", str(i)], env=env1,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in (0, 1)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    for p, (_, err) in zip(procs, outs):
+        assert p.returncode == 0, err[-2000:]
+    assert "2 device(s) in 2 process(es)" in outs[0][0] and "sweep:" not in outs[1][0]  # only process 0 reports
+    assert (tmp_path / "two" / "results.csv").read_text() == (tmp_path / "one" / "results.csv").read_text()

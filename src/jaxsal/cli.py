@@ -111,7 +111,7 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--plot", metavar="DIR", help="write the mean metric against each swept parameter here; needs matplotlib")
     w.add_argument("--distributed", action="store_true",
                    help="join a multi-process JAX job (jax.distributed.initialize; SLURM and other clusters are detected)")
-    w.add_argument("--coordinator", metavar="HOST:PORT", help="with --distributed: process 0's address (default: detected, or $JAX_COORDINATOR_ADDRESS)")
+    w.add_argument("--coordinator", type=_host_port, metavar="HOST:PORT", help="with --distributed: process 0's address (default: detected, or $JAX_COORDINATOR_ADDRESS)")
     w.add_argument("--num-processes", type=_positive_int("--num-processes"), help="with --distributed: the number of processes")
     w.add_argument("--process-id", type=_nonneg_int("--process-id"), help="with --distributed: this process's id")
 
@@ -302,9 +302,29 @@ def _start_distributed(args) -> None:
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     try:
         jax.distributed.initialize(args.coordinator, num_processes=args.num_processes, process_id=args.process_id)
-    except (ValueError, RuntimeError) as exc:
+    except Exception as exc:  # noqa: BLE001 - whatever the runtime raises, the user gets one line
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CLIError(f"--distributed: cannot start: {msg}") from None
+
+
+def _writable(flag: str, folder: Path) -> None:
+    """Create ``folder`` and check a file can be written there (one-line error otherwise)."""
+    import tempfile
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
+            pass
+    except OSError as exc:
+        raise CLIError(f"{flag} {folder}: cannot write there: {exc.strerror or exc}") from None
+
+
+def _host_port(text: str) -> str:
+    """argparse type of ``--coordinator``: ``HOST:PORT``."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"--coordinator must be HOST:PORT, got {text!r}")
+    return text
 
 
 def cmd_sweep(args) -> int:
@@ -326,6 +346,9 @@ def cmd_sweep(args) -> int:
             _pyplot()
         except PlotUnavailable as exc:
             raise CLIError(f"--plot: {exc}") from None
+    for flag, folder in (("--out", args.out), ("--plot", args.plot)):
+        if folder:
+            _writable(flag, Path(folder))  # fail before the work, not after it
     seqs = datasets.list_sequences(args.dataset)
     if spec.sequences:
         names = {s.name for s in seqs}
@@ -360,6 +383,8 @@ def cmd_sweep(args) -> int:
     res = sweep.evaluate_params(key, config, params, seqs, mesh=mesh, batch=batch, per_frame=args.per_frame,
                                 store=out, progress=bar.update, on_sequence=lambda n: bar.set_postfix_str(n), on_plan=plan)
     bar.close()
+    if res.stats.duplicates:
+        say(f"jaxsal: {res.stats.duplicates} configurations repeat an earlier one; each ran once", file=sys.stderr)
     table = sweep.table(res, rows, metric=spec.metric)
     for r in table:  # rows carry the file's configuration index, not the valid-list position
         r["config"] = valid[r["config"]][0]

@@ -319,9 +319,14 @@ def param_problems(params: TrackerParams | Mapping[str, Any]) -> list[str]:
         if math.isinf(x):
             problems.append(f"{name} is {'inf' if x > 0 else '-inf'}")
             continue
+        with np.errstate(over="ignore", under="ignore"):
+            x32 = float(np.float32(x))  # the tracker runs in float32
+        if math.isinf(x32):
+            problems.append(f"{name} = {x:g} overflows float32 (the tracker's precision)")
+            continue
         low, high = PARAM_RANGES[name]
-        if name in PARAM_OPEN_LOW and x <= low:
-            problems.append(f"{name} = {_fmt(x)} must be above {_fmt(low)}")
+        if name in PARAM_OPEN_LOW and x32 <= low:  # e.g. 1e-46 is 0 in float32
+            problems.append(f"{name} = {_fmt(x)} must be above {_fmt(low)}" + (" in float32" if x > low else ""))
         elif x < low:
             problems.append(f"{name} = {_fmt(x)} is below its minimum {_fmt(low)}")
         elif x > high:

@@ -29,16 +29,22 @@ batch size, config)``. Frames are not padded to a common size: a padded frame
 would change the spectral saliency maps (the PFT of a padded image is not the
 image's), so the tracker's output would depend on the bucket. Every batch of a
 sweep is padded to the same ``B``, so a dataset with ``k`` frame sizes
-compiles ``3 k`` programs, timed apart from the run (ahead-of-time
+compiles ``4 k`` programs (first-frame features, init, chunk features,
+steps), timed apart from the run (ahead-of-time
 ``lower().compile()``), and JAX's persistent compilation cache (when enabled,
 as the ``jaxsal`` command does) turns them into cache loads on a second run.
 
 Resuming (with ``store``): results of a (configuration, sequence) pair are
 written atomically as JSON under ``store/runs/<sequence>/<id>.json`` when the
-sequence finishes; a later call skips every batch whose results are all
-there. Batches are cut from the full configuration list, never from what is
-left, so a resumed run computes every batch exactly as an uninterrupted one
-(same rows, same padding, same numbers).
+sequence finishes (a kill loses at most the sequence in progress); a later
+call skips every batch whose results are all there. Batches are cut from the
+full configuration list, never from what is left, so a resumed run computes
+every batch exactly as an uninterrupted one (same rows, same padding, same
+numbers). A stored result is reused only if it was made for the same id
+(config, parameters, key), the same ground truth and the same batching
+(batch size, device count, JAX and jaxsal versions: they move results by
+float round-off); otherwise it is computed again. Configurations with the
+same id run once.
 """
 
 from __future__ import annotations
@@ -113,6 +119,7 @@ class SweepStats:
       programs: programs built this call; ``cache_hits`` of them came from JAX's
         persistent compilation cache (0 when it is off).
       config_frames: configuration-frames tracked (padding rows excluded).
+      duplicates: configurations identical to an earlier one (same id), run once.
     """
 
     compile_seconds: float = 0.0
@@ -122,6 +129,7 @@ class SweepStats:
     cache_hits: int = 0
     cache_misses: int = 0
     config_frames: int = 0
+    duplicates: int = 0
 
     def as_dict(self) -> dict:
         """The fields as a JSON-ready dict."""
@@ -432,8 +440,22 @@ def config_id(config: TrackerConfig, params_row: Mapping[str, float], key: jax.A
     return hashlib.sha1(blob.encode()).hexdigest()[:16]
 
 
-def _safe(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]", "_", name)
+def _folder(name: str) -> str:
+    """A file-system-safe folder name per sequence; names that had to change get a hash (no collisions)."""
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", name)
+    return safe if safe == name else f"{safe}-{hashlib.sha1(name.encode()).hexdigest()[:8]}"
+
+
+def _run_tag(seq, batch_size: int, n_dev: int) -> dict:
+    """What a stored result depends on besides its configuration id: the sequence's
+    ground truth and the batching (which moves results by float round-off)."""
+    from jaxsal import __version__
+
+    gt = np.ascontiguousarray(np.asarray(seq.groundtruth, np.float64))
+    box = np.ascontiguousarray(np.asarray(seq.init_box, np.float64))
+    return {"sequence": seq.name, "num_frames": int(seq.num_frames),
+            "groundtruth_sha1": hashlib.sha1(gt.tobytes() + box.tobytes()).hexdigest(),
+            "batch_size": int(batch_size), "devices": int(n_dev), "jax": jax.__version__, "jaxsal": __version__}
 
 
 def _row(params: TrackerParams, p: int) -> dict[str, float]:
@@ -449,12 +471,17 @@ def _score(boxes: np.ndarray, gt: np.ndarray, per_frame: bool) -> dict:
     return out
 
 
-def _load_done(path: Path, per_frame: bool) -> dict | None:
+def _load_done(path: Path, cid: str, tag: dict, per_frame: bool) -> dict | None:
+    """A stored result if it is complete and was made for this id, sequence and batching; else ``None``."""
     try:
         rec = json.loads(path.read_text())
     except (OSError, ValueError):
         return None  # absent or damaged: run again
-    if not isinstance(rec, dict) or "auc" not in rec or (per_frame and "iou" not in rec):
+    if not isinstance(rec, dict) or rec.get("config") != cid or rec.get("run") != tag:
+        return None
+    if not all(isinstance(rec.get(k), (int, float)) for k in ("auc", "precision_20", "success_50")):
+        return None
+    if per_frame and not (isinstance(rec.get("iou"), list) and len(rec["iou"]) == tag["num_frames"]):
         return None
     return rec
 
@@ -478,14 +505,17 @@ def evaluate_params(
 
     Args:
       key: PRNG key; every setting and every sequence starts from it (as
-        ``jaxsal eval --seed`` does, so a row of defaults scores what ``eval`` does).
+        ``jaxsal eval --seed`` does, so a row of defaults scores what ``eval``
+        does, up to float round-off that a particle filter can amplify).
       config: static :class:`TrackerConfig`.
       params: :class:`TrackerParams` with ``(P,)`` leaves (:func:`stack_params`).
       sequences: :class:`jaxsal.datasets.Sequence` objects with ground truth.
       mesh: devices for the configuration axis (default :func:`config_mesh`).
       batch: configurations per compiled call (``None``: all of a ``pft_sigma`` group).
       per_frame: also return (and store) per-frame IoU.
-      store: folder for resumable results (written by process 0 only); ``None``: keep nothing.
+      store: folder for resumable results (written by process 0 only, whose
+        view of it decides what is skipped; on other processes rows read from
+        it are NaN unless it is a shared file system); ``None``: keep nothing.
       load_frames: ``seq -> (T, H, W, 3) uint8`` (default :func:`jaxsal.datasets.load_frames`).
       progress: called with configuration-frames done, after each chunk.
       on_sequence: called with each sequence's name before it runs.
@@ -499,20 +529,35 @@ def evaluate_params(
 
     t_start = time.perf_counter()
     stats = SweepStats()
-    n_rows = _rows(params)
+    n_all = _rows(params)
     mesh = config_mesh() if mesh is None else mesh
+    n_dev = mesh.devices.size
     load = datasets.load_frames if load_frames is None else load_frames
     seqs = list(sequences)
     for s in seqs:
         if s.groundtruth is None:
             raise datasets.DataError(f"{s.name}: a sweep needs ground truth")
-    rows = [_row(params, p) for p in range(n_rows)]
-    ids = [config_id(config, r, key) for r in rows]
+    all_ids = [config_id(config, _row(params, p), key) for p in range(n_all)]
+    first: dict[str, int] = {}
+    for p, cid in enumerate(all_ids):
+        first.setdefault(cid, p)
+    uniq = np.asarray(list(first.values()))  # duplicates (same id) run once
+    stats.duplicates = n_all - len(uniq)
+    params = TrackerParams(*(np.asarray(v, np.float32)[uniq] for v in params))
+    ids = [all_ids[p] for p in uniq]
+    n_rows = len(uniq)
     batches = _batches(params, n_rows if batch is None else batch)
-    batch_size = _batch_size(params, batch, mesh.devices.size)
+    batch_size = _batch_size(params, batch, n_dev)
+    multi = jax.process_count() > 1
+    if multi:  # every process must see the same work, or the collectives would not match
+        from jax.experimental import multihost_utils
+
+        view = hashlib.sha1(json.dumps([ids, [(s.name, int(s.num_frames)) for s in seqs]]).encode()).digest()
+        multihost_utils.assert_equal(np.frombuffer(view, np.uint8), "the processes see different sweeps or datasets")
     writer = store is not None and jax.process_index() == 0
     root = Path(store) if store is not None else None
     n_seq = len(seqs)
+    tags = [_run_tag(s, batch_size, n_dev) for s in seqs]
     auc, prec, succ = (np.full((n_rows, n_seq), np.nan) for _ in range(3))
     iou = [[None] * n_seq for _ in range(n_rows)] if per_frame else None
     stored: list[dict[int, dict]] = []
@@ -520,16 +565,14 @@ def evaluate_params(
     for si, seq in enumerate(seqs):  # what an earlier run finished
         recs: dict[int, dict] = {}
         if root is not None:
-            folder = root / "runs" / _safe(seq.name)
+            folder = root / "runs" / _folder(seq.name)
             for p, cid in enumerate(ids):
-                rec = _load_done(folder / f"{cid}.json", per_frame)
+                rec = _load_done(folder / f"{cid}.json", cid, tags[si], per_frame)
                 if rec is not None:
                     recs[p] = rec
         stored.append(recs)
         done[si, list(recs)] = True
-    if jax.process_count() > 1:  # every process skips the same batches
-        from jax.experimental import multihost_utils
-
+    if multi:  # process 0's store decides; every process skips the same batches
         done = np.asarray(multihost_utils.broadcast_one_to_all(done))
     todos = [[b for b in batches if not done[si, b].all()] for si in range(n_seq)]
     if on_plan is not None:
@@ -544,20 +587,30 @@ def evaluate_params(
             t0 = time.perf_counter()
             frames = load(seq)
             stats.load_seconds += time.perf_counter() - t0
-            boxes = sweep_sequence(key, config, params, frames, seq.init_box, mesh=mesh, batches=todo,
+            try:
+                check_box(seq.init_box, *np.shape(frames)[1:3])
+            except ValueError as exc:
+                raise datasets.DataError(f"{seq.name}: initial {exc}") from None
+            run = np.concatenate(todo)  # only the rows still to run are tracked (and held in memory)
+            pos = {int(p): i for i, p in enumerate(run)}
+            sub = TrackerParams(*(v[run] for v in params))
+            boxes = sweep_sequence(key, config, sub, frames, seq.init_box, mesh=mesh,
+                                   batches=[np.asarray([pos[int(p)] for p in b]) for b in todo],
                                    batch_size=batch_size, stats=stats, progress=progress)
-            for b in todo:
-                for p in b:
-                    rec = {"config": ids[p], "sequence": seq.name, **_score(boxes[p], seq.groundtruth, per_frame)}
-                    recs[p] = rec
-                    if writer:
-                        metrics.atomic_write_text(root / "runs" / _safe(seq.name) / f"{ids[p]}.json", json.dumps(rec))
+            for i, p in enumerate(run):
+                rec = {"config": ids[p], "sequence": seq.name, "run": tags[si], **_score(boxes[i], seq.groundtruth, per_frame)}
+                recs[int(p)] = rec
+                if writer:
+                    metrics.atomic_write_text(root / "runs" / _folder(seq.name) / f"{ids[p]}.json", json.dumps(rec))
+            del boxes
         for p, rec in recs.items():
             auc[p, si], prec[p, si], succ[p, si] = rec["auc"], rec["precision_20"], rec["success_50"]
             if per_frame:
                 iou[p][si] = np.asarray([np.nan if v is None else v for v in rec["iou"]], np.float64)
     stats.run_seconds = time.perf_counter() - t_start - stats.compile_seconds
-    return SweepResult([s.name for s in seqs], auc, prec, succ, ids, iou, stats)
+    back = np.asarray([int(np.flatnonzero(uniq == first[cid])[0]) for cid in all_ids])  # duplicates share a row
+    return SweepResult([s.name for s in seqs], auc[back], prec[back], succ[back], all_ids,
+                       None if iou is None else [iou[b] for b in back], stats)
 
 
 # --------------------------------------------------------------------------- tables
