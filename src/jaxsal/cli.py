@@ -227,6 +227,17 @@ def cmd_track(args) -> int:
     return 0
 
 
+def _select(seqs, names, where: str, dataset):
+    """The sequences named (all when ``names`` is empty); a one-line error for names the dataset lacks."""
+    if not names:
+        return seqs
+    have = {s.name for s in seqs}
+    missing = [n for n in names if n not in have]
+    if missing:
+        raise CLIError(f"{where}: not in {dataset}: {', '.join(missing)}")
+    return [s for s in seqs if s.name in set(names)]
+
+
 def cmd_eval(args) -> int:
     import jax
     from tqdm import tqdm
@@ -234,13 +245,7 @@ def cmd_eval(args) -> int:
     from jaxsal import datasets, metrics
     from jaxsal.runner import run_sequence
 
-    seqs = datasets.list_sequences(args.dataset)
-    if args.sequences:
-        names = {s.name for s in seqs}
-        missing = [n for n in args.sequences if n not in names]
-        if missing:
-            raise CLIError(f"--sequences: not in {args.dataset}: {', '.join(missing)}")
-        seqs = [s for s in seqs if s.name in set(args.sequences)]
+    seqs = _select(datasets.list_sequences(args.dataset), args.sequences, "--sequences", args.dataset)
     if args.plot:
         from jaxsal.plots import PlotUnavailable, _pyplot
 
@@ -349,13 +354,7 @@ def cmd_sweep(args) -> int:
     for flag, folder in (("--out", args.out), ("--plot", args.plot)):
         if folder:
             _writable(flag, Path(folder))  # fail before the work, not after it
-    seqs = datasets.list_sequences(args.dataset)
-    if spec.sequences:
-        names = {s.name for s in seqs}
-        missing = [n for n in spec.sequences if n not in names]
-        if missing:
-            raise CLIError(f"{args.grid}: [sweep] sequences: not in {args.dataset}: {', '.join(missing)}")
-        seqs = [s for s in seqs if s.name in set(spec.sequences)]
+    seqs = _select(datasets.list_sequences(args.dataset), spec.sequences, f"{args.grid}: [sweep] sequences", args.dataset)
     _start_distributed(args)
     lead = jax.process_index() == 0
     say = print if lead else (lambda *a, **k: None)

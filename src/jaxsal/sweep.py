@@ -73,6 +73,7 @@ from jaxsal.tracker import (
     _features_batch,
     _frame_keys,
     _init_core,
+    _pad_chunk,
     _step_core,
     check_box,
 )
@@ -374,13 +375,7 @@ def sweep_sequence(
         for start in range(1, t_total, c):
             stop = min(start + c, t_total)
             n = stop - start
-            chunk = frames[start:stop]
-            kd = key_data[start:stop]
-            valid = np.ones((c,), bool)
-            if n < c:  # pad to the static chunk; padded steps leave the state alone
-                chunk = np.concatenate([chunk, np.repeat(chunk[-1:], c - n, axis=0)])
-                kd = np.concatenate([kd, np.repeat(kd[-1:], c - n, axis=0)])
-                valid[n:] = False
+            chunk, kd, valid = _pad_chunk(frames[start:stop], key_data[start:stop], c)
             args = (pft, _put(chunk, rep), prev)
             cprog = _program("features", shape_key, lambda: jax.jit(
                 functools.partial(_chunk_features, config), out_shardings=rep), args, stats)

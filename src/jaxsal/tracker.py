@@ -468,6 +468,19 @@ def _chunk_batch_jit(config, frame_hw, params, state, frames, keys, valid):
     return jax.vmap(fn, in_axes=(0, 0, None, None, None))(params, state, frames, keys, valid)
 
 
+def _pad_chunk(frames: np.ndarray, keys, size: int):
+    """A short last chunk padded to the static ``size`` (its last frame and key
+    repeated), so nothing re-traces; ``valid`` is False on the padded steps,
+    which leave the state alone."""
+    n = frames.shape[0]
+    valid = np.ones((size,), bool)
+    if n < size:
+        frames = np.concatenate([frames, np.repeat(frames[-1:], size - n, axis=0)])
+        keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], size - n, axis=0)])
+        valid[n:] = False
+    return frames, keys, valid
+
+
 def _frame_keys(key: jax.Array, n: int) -> jax.Array:
     """Key for frame ``t`` (``t = 0`` is init): independent of the chunking."""
     return jax.random.split(key, n)
@@ -496,13 +509,7 @@ def _run(key, config, params, frames, box, batched: bool, chunk_times: list | No
     for start in range(1, t_total, c):
         stop = min(start + c, t_total)
         n = stop - start
-        chunk = frames_np[start:stop]
-        ks = keys[start:stop]
-        valid = np.ones((c,), bool)
-        if n < c:  # pad the last chunk to the static size; padded steps leave the state alone
-            chunk = np.concatenate([chunk, np.repeat(chunk[-1:], c - n, axis=0)])
-            ks = jnp.concatenate([ks, jnp.repeat(ks[-1:], c - n, axis=0)])
-            valid[n:] = False
+        chunk, ks, valid = _pad_chunk(frames_np[start:stop], keys[start:stop], c)
         fn = _chunk_batch_jit if batched else _chunk_jit
         state, info = fn(config, frame_hw, params, state, jnp.asarray(chunk), ks, jnp.asarray(valid))
         if chunk_times is not None:
