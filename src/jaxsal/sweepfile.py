@@ -117,27 +117,24 @@ class Range:
             raise ValueError("a range without num has no grid")
         if self.num == 1:
             return (self.min,)
-        t = np.arange(self.num) / (self.num - 1)
-        with np.errstate(all="ignore"):
-            if self.log:
-                lo, hi = np.log(self.min), np.log(self.max)
-                v = np.exp(lo + (hi - lo) * t)
-            else:
-                v = self.min + (self.max - self.min) * t
+        v = self._at(np.arange(self.num) / (self.num - 1))
         v[0], v[-1] = self.min, self.max
         return tuple(float(x) for x in v)
 
     def sample(self, rng: np.random.Generator, size: int) -> list[float]:
         """``size`` draws, uniform (``log``: log-uniform) in ``[min, max]``."""
-        u = rng.random(size)
+        v = self._at(rng.random(size))
+        with np.errstate(all="ignore"):
+            v = np.clip(v, self.min, self.max)  # rounding; NaN stays NaN
+        return [float(x) for x in v]
+
+    def _at(self, t: np.ndarray) -> np.ndarray:
+        """The range at fractions ``t`` in ``[0, 1]``: linear, or geometric with ``log``."""
         with np.errstate(all="ignore"):
             if self.log:
                 lo, hi = np.log(self.min), np.log(self.max)
-                v = np.exp(lo + (hi - lo) * u)
-            else:
-                v = self.min + (self.max - self.min) * u
-            v = np.clip(v, self.min, self.max)  # rounding; NaN stays NaN
-        return [float(x) for x in v]
+                return np.exp(lo + (hi - lo) * t)
+            return self.min + (self.max - self.min) * t
 
 
 @dataclasses.dataclass(frozen=True)
