@@ -62,7 +62,7 @@ def test_eval_plot_without_matplotlib_says_how_to_install(seq_dir, tmp_path, cap
     def missing():
         raise jaxsal.plots.PlotUnavailable("plotting needs matplotlib: pip install 'jaxsal[plot]'")
 
-    monkeypatch.setattr(jaxsal.plots, "_pyplot", missing)
+    monkeypatch.setattr(jaxsal.plots, "pyplot", missing)
     assert main(["eval", str(seq_dir), "--results", str(tmp_path / "r"), "--plot", str(tmp_path / "p")]) == 2
     _one_line_error(capsys, "jaxsal[plot]")
     assert not (tmp_path / "r").exists()  # refused before any work
@@ -96,7 +96,8 @@ def test_malformed_init_exit_2(seq_dir, capsys, init, needle):
     _one_line_error(capsys, needle)
 
 
-@pytest.mark.parametrize("argv_tail, needle", [(["--particles", "0"], "--particles"), (["--particles", "-3"], "--particles"), (["--mode", "nope"], "nope")])
+@pytest.mark.parametrize("argv_tail, needle", [(["--particles", "0"], "--particles"), (["--particles", "-3"], "--particles"),
+                                               (["--mode", "nope"], "nope")])
 def test_bad_options_exit_2(seq_dir, capsys, argv_tail, needle):
     with pytest.raises(SystemExit) as exc:
         main(["track", str(seq_dir / "Tiny"), *argv_tail])
@@ -252,3 +253,63 @@ def test_track_records_particles_only_for_a_video(seq_dir, tmp_path, monkeypatch
         with pytest.raises(Seen) as exc:
             main(["track", str(seq_dir / "Tiny"), *tail])
         assert exc.value.args == (recorded,)
+
+
+# --------------------------------------------------------------------------- several targets, streams, cache
+
+
+def test_several_targets_in_one_run(seq_dir, tmp_path, capsys):
+    out, video = tmp_path / "t.txt", tmp_path / "t.mp4"
+    argv = ["track", str(seq_dir / "Tiny"), "--particles", "16", "--mode", "color", "--init", "10,10,12,10",
+            "--init", "30,20,10,10", "--out", str(out), "--video", str(video)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "2 target(s)" in text and "AUC" not in text  # no ground truth for targets given by hand
+    for k in (1, 2):
+        lines = (tmp_path / f"t.{k}.txt").read_text().splitlines()
+        assert len(lines) == 6
+    first = [float(v) for v in (tmp_path / "t.2.txt").read_text().splitlines()[0].split(",")]
+    np.testing.assert_allclose(first, [30, 20, 10, 10], atol=1e-3)
+    cap = cv2.VideoCapture(str(video))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 6
+    assert main(["track", str(seq_dir / "Tiny"), "--init", "10,10,12,10", "--init", "900,900,5,5"]) == 2
+    _one_line_error(capsys, "(target 2): initial box")
+
+
+def test_a_bad_frame_mid_stream_keeps_the_boxes_before_it(tmp_path, capsys):
+    d = _sequence(tmp_path, "Late", _frames(9), "".join(f"{5 + t},5,12,10\n" for t in range(9)))
+    (d / "img" / "0007.png").write_bytes(b"broken")
+    out = tmp_path / "late.txt"
+    assert main(["track", str(d), "--particles", "16", "--mode", "color", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "0007.png" in err[0] and "6 frames before it" in err[0], err
+    assert len(out.read_text().splitlines()) == 6  # frames 1..6 were tracked and written
+
+
+def test_output_that_cannot_be_written_and_too_few_particles(seq_dir, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["track", str(seq_dir / "Tiny"), "--out", str(blocker / "x.txt")]) == 2
+    _one_line_error(capsys, "--out")
+    assert main(["track", str(seq_dir / "Tiny"), "--particles", "3"]) == 2
+    _one_line_error(capsys, "--particles 3")
+
+
+def test_cache_command(seq_dir, tmp_path, capsys, monkeypatch):
+    from jaxsal import datasets
+
+    monkeypatch.setenv("JAXSAL_CACHE", str(tmp_path / "c"))
+    assert main(["cache"]) == 0
+    assert "0 entries" in capsys.readouterr().out
+    datasets.load_frames(datasets.load_sequence(seq_dir / "Tiny"), cache=True)
+    (tmp_path / "c" / "xla").mkdir(parents=True)
+    (tmp_path / "c" / "xla" / "prog").write_bytes(b"0" * 100)
+    assert main(["cache"]) == 0
+    out = capsys.readouterr().out
+    assert "1 entries" in out and "Tiny" in out and "100 B" in out
+    assert main(["cache", "--clear"]) == 0
+    assert "freed" in capsys.readouterr().out
+    assert (tmp_path / "c" / "xla" / "prog").is_file()  # compiled programs are left alone
+    assert main(["cache"]) == 0 and "0 entries" in capsys.readouterr().out
+    assert main(["cache", "--older-than", "3"]) == 2
+    _one_line_error(capsys, "--older-than needs --clear")

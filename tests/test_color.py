@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis.extra.numpy import arrays
 
-from jaxsal.color import _atan2, hsi_bin_indices, n_color_bins, rgb_to_hsi
+from jaxsal.color import atan2, hsi_bin_indices, n_color_bins, rgb_to_hsi
 
 
 def ref_hsi(r, g, b):
@@ -77,8 +77,8 @@ def test_fast_atan2_matches_numpy():
     x = rng.normal(size=20000).astype(np.float32)
     extra = np.array([0, 0, 1, -1, 0, 0, 1, -1, 1, -1], np.float32)
     y, x = np.concatenate([y, extra]), np.concatenate([x, extra[::-1]])
-    np.testing.assert_allclose(np.asarray(_atan2(y, x)), np.arctan2(y.astype(np.float64), x), atol=5e-7)
-    assert float(_atan2(jnp.float32(0), jnp.float32(0))) == 0.0
+    np.testing.assert_allclose(np.asarray(atan2(y, x)), np.arctan2(y.astype(np.float64), x), atol=5e-7)
+    assert float(atan2(jnp.float32(0), jnp.float32(0))) == 0.0
 
 
 def test_plain_jit_vmap_agree():

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from jaxsal import config
-from jaxsal.config import PARAM_OPEN_LOW, PARAM_RANGES, TrackerParams, param_problems
+from jaxsal import params as params_module
+from jaxsal.params import PARAM_OPEN_LOW, PARAM_RANGES, TrackerParams, param_problems
 
 
 def test_every_field_has_a_range():
@@ -114,7 +114,7 @@ def test_unknown_name_and_wrong_type():
 def test_docstring_example():
     finder = doctest.DocTestFinder()
     runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE)
-    for test in finder.find(config.param_problems, "param_problems", globs=vars(config)):
+    for test in finder.find(params_module.param_problems, "param_problems", globs=vars(params_module)):
         runner.run(test)
     assert runner.failures == 0 and runner.tries > 0
 

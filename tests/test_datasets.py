@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from jaxsal import datasets as ds
+from jaxsal import frames as fr
 from jaxsal.datasets import DataError
 
 H, W = 6, 8
@@ -244,31 +245,36 @@ def test_read_attributes_errors(tmp_path):
 
 
 # ------------------------------------------------------------------ frames and cache
+def _cache_files(root):
+    return sorted(q for q in root.rglob("*") if q.is_file()) if root.exists() else []
+
+
 def test_load_frames_rgb_and_cache(tmp_path, monkeypatch):
     seq_dir, _ = _make_seq(tmp_path / "data", "S", 5, 4)
     s = ds.load_sequence(seq_dir)
     cache = tmp_path / "cache"
-    f = ds.load_frames(s, cache_dir=cache)
+    f = ds.load_frames(s, cache_dir=cache, cache=True)
     assert f.shape == (4, H, W, 3) and f.dtype == np.uint8 and not f.flags.writeable
     for i in range(4):
         np.testing.assert_array_equal(f[i], _frame(i + 1))      # RGB, not BGR
     assert tuple(f[0, 0, 0]) == (255, 0, 0)
-    files = list(cache.iterdir())
+    files = _cache_files(cache)
     assert len(files) == 1 and files[0].suffix == ".npy" and files[0].name.startswith("S-")
+    assert files[0].parent == cache / "frames"
 
     def boom(path):
         raise AssertionError(f"decoded {path} again")
 
-    monkeypatch.setattr(ds, "_decode_image", boom)
-    np.testing.assert_array_equal(ds.load_frames(s, cache_dir=cache), f)
+    monkeypatch.setattr(fr, "decode_image", boom)
+    np.testing.assert_array_equal(ds.load_frames(s, cache_dir=cache, cache=True), f)
     monkeypatch.undo()
     # editing a frame (mtime/size) invalidates the entry
     p = s.frame_paths[2]
     cv2.imwrite(str(p), np.zeros((H, W, 3), np.uint8))
     os.utime(p, ns=(p.stat().st_atime_ns, p.stat().st_mtime_ns + 10**9))
-    g = ds.load_frames(s, cache_dir=cache)
-    assert g[2].max() == 0 and len(list(cache.glob("*.npy"))) == 2
-    assert not [q for q in cache.iterdir() if q.name.endswith(".tmp")]
+    g = ds.load_frames(s, cache_dir=cache, cache=True)
+    assert g[2].max() == 0 and len(list(cache.glob("frames/*.npy"))) == 2
+    assert not [q for q in _cache_files(cache) if q.name.endswith(".tmp")]
 
 
 def test_cache_env_var_and_no_cache(tmp_path, monkeypatch):
@@ -276,13 +282,16 @@ def test_cache_env_var_and_no_cache(tmp_path, monkeypatch):
     s = ds.load_sequence(seq_dir)
     monkeypatch.setenv("JAXSAL_CACHE", str(tmp_path / "envcache"))
     assert ds.cache_root() == tmp_path / "envcache"
-    ds.load_frames(s)
-    assert len(list((tmp_path / "envcache").glob("*.npy"))) == 1
+    f = ds.load_frames(s)                                           # the default writes nothing
+    assert f.shape == (2, H, W, 3) and not (tmp_path / "envcache").exists()
+    ds.load_frames(s, cache=True)
+    assert len(list((tmp_path / "envcache").glob("frames/*.npy"))) == 1
     monkeypatch.setenv("JAXSAL_CACHE", str(tmp_path / "other"))
     f = ds.load_frames(s, cache=False)
     assert f.shape == (2, H, W, 3) and not (tmp_path / "other").exists()
     chunks = list(ds.iter_frame_chunks(s, 1, cache=False))
     assert [c[0] for c in chunks] == [0, 1] and chunks[1][1].shape == (1, H, W, 3)
+    assert [c[0] for c in ds.iter_frame_chunks(s, 1)] == [0, 1] and not (tmp_path / "other").exists()
 
 
 def test_grayscale_and_rgba_frames(tmp_path):
@@ -321,8 +330,10 @@ def test_bad_frames_name_the_file(tmp_path, damage, pattern):
         (img / "0002.png").write_bytes(data[: len(data) // 2])
     s = ds.load_sequence(seq_dir)
     with pytest.raises(DataError, match=pattern):
-        ds.load_frames(s, cache_dir=tmp_path / "cache")
-    assert not list((tmp_path / "cache").glob("*"))       # nothing half-written
+        ds.load_frames(s, cache_dir=tmp_path / "cache", cache=True)
+    assert not _cache_files(tmp_path / "cache")             # nothing half-written
+    with pytest.raises(DataError, match=pattern):
+        ds.load_frames(s)
 
 
 def test_truncated_jpeg(tmp_path):
@@ -351,11 +362,13 @@ def test_video_file(tmp_path):
     w.release()
     s = ds.video_file(path, "2,3,10,8")
     assert s.num_frames == 6 and s.frame_paths is None and s.name == "clip"
-    f = ds.load_frames(s, cache_dir=tmp_path / "cache")
+    f = ds.load_frames(s, cache_dir=tmp_path / "cache", cache=True)
     assert f.shape == (6, 24, 32, 3)
     np.testing.assert_allclose(f[..., 0].mean(axis=(1, 2)), 40 * np.arange(6), atol=4)  # lossy MJPG
     assert f[..., 2].mean() < 4
-    np.testing.assert_array_equal(ds.load_frames(s, cache_dir=tmp_path / "cache"), f)
+    np.testing.assert_array_equal(ds.load_frames(s, cache_dir=tmp_path / "cache", cache=True), f)
+    np.testing.assert_array_equal(ds.load_frames(s), f)
+    assert ds.video_file(path, "2,3,10,8", count_frames=False).num_frames == 6   # the container's count
     with pytest.raises(DataError, match="video file not found"):
         ds.video_file(tmp_path / "none.avi", "1,1,2,2")
     (tmp_path / "bad.avi").write_bytes(b"garbage")

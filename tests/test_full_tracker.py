@@ -4,9 +4,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsal import appearance, metrics, tracker
-from jaxsal.config import TrackerParams, config_for
+from jaxsal import appearance, boxes, kernel, metrics, tracker
+from jaxsal.params import TrackerParams
+from jaxsal.presets import preset
+from jaxsal.sweep import count_compilations
 from jaxsal.synthetic import synthetic_clip
+
+
+def config_for(name, **kw):
+    return preset(name, **kw)[0]
+
 
 PRM = TrackerParams()
 REDETECT = PRM._replace(redetect_below=0.08, redetect_margin=0.0)  # re-detection on (it is off by default)
@@ -23,22 +30,22 @@ def test_asvm_learns_target_against_background():
     prm = PRM._replace(learn_min_conf=0.0)  # learn from every frame: test the mechanism, not the gate
     state, info = tracker.track(jax.random.key(0), cfg, prm, clip.frames[:12], clip.boxes[0])
     assert int(jnp.sum(state.svm.active)) > 0 and bool(np.all(info.learned[1:]))
-    _, gated = tracker.track(jax.random.key(0), cfg, PRM._replace(learn_min_conf=1.01), clip.frames[:12], clip.boxes[0])
+    _, gated = tracker.track(jax.random.key(0), cfg, PRM._replace(learn_min_conf=1.0), clip.frames[:12], clip.boxes[0])
     assert not np.any(gated.learned)
     p = prm.as_arrays()
-    prev = tracker.frame_features(cfg, p, clip.frames[10]).intensity  # frame 11's motion, as tracked
-    feats = tracker.frame_features(cfg, p, clip.frames[11], prev)
+    k = kernel.build(cfg, clip.frames.shape[1:3])
+    feats = jax.tree_util.tree_map(lambda a: a[1], k.features(p, clip.frames[10:12]))  # frame 11's motion, as tracked
     maps = appearance.frame_maps(cfg, p, feats, clip.frames.shape[1:3])
-    gt = tracker.xywh_to_cxcywh(jnp.asarray(clip.boxes[11], jnp.float32))
+    gt = boxes.xywh_to_cxcywh(jnp.asarray(clip.boxes[11], jnp.float32))
     rng = np.random.default_rng(0)
     background = []
     while len(background) < 16:  # boxes of the target's size that do not touch it
         c = rng.uniform([10, 10], [118, 86])
         b = np.array([*c, *np.asarray(gt[2:])])
-        if metrics.iou(tracker.cxcywh_to_xywh(b)[None], clip.boxes[11][None])[0] == 0:
+        if metrics.iou(boxes.cxcywh_to_xywh(b)[None], clip.boxes[11][None])[0] == 0:
             background.append(b)
-    boxes = jnp.asarray(np.vstack([np.asarray(gt)[None], np.stack(background)]), jnp.float32)
-    sc, _ = appearance.score_boxes(cfg, p, maps, boxes, state.color_model, state.saliency_model, state.svm, 0.5)
+    cand = jnp.asarray(np.vstack([np.asarray(gt)[None], np.stack(background)]), jnp.float32)
+    sc, _ = appearance.score_boxes(cfg, p, maps, cand, state.models, state.svm, jnp.float32(0.5))
     f = np.asarray(sc.svm_score)
     assert f[0] > np.mean(f[1:]) + 0.5, f
     assert f[0] > np.percentile(f[1:], 90)
@@ -79,16 +86,16 @@ def test_full_state_structure_and_no_recompile():
     for a, b in zip(jax.tree_util.tree_leaves(state), jax.tree_util.tree_leaves(new)):
         assert a.shape == b.shape and a.dtype == b.dtype
     tracker.track(jax.random.key(0), cfg, PRM, clip.frames, clip.boxes[0])
-    before = tracker._chunk_jit._cache_size()
-    tracker.track(jax.random.key(3), cfg, PRM._replace(gamma=2.0, svm_C=3.0), clip.frames[:6], clip.boxes[0])
-    assert tracker._chunk_jit._cache_size() == before
+    with count_compilations() as c:
+        tracker.track(jax.random.key(3), cfg, PRM._replace(svm_weight=2.0, svm_C=3.0), clip.frames[:6], clip.boxes[0])
+    assert c["compiles"] == 0
 
 
-def test_gamma_zero_svm_does_not_move_particles():
-    """gamma = 0: the ASVM learns but does not change the weights, so boxes equal the fused mode's."""
+def test_svm_weight_zero_does_not_move_particles():
+    """svm_weight = 0: the ASVM learns but does not change the weights, so boxes equal the fused mode's."""
     clip = synthetic_clip(seed=2, n_frames=9, height=48, width=64, occlusion=None)
     kw = dict(n_particles=32, chunk=4, grid=12, saliency_grid=8, long_side=40)
-    p = PRM._replace(gamma=0.0)
+    p = PRM._replace(svm_weight=0.0)
     _, a = tracker.track(jax.random.key(0), config_for("fused", **kw), p, clip.frames, clip.boxes[0])
     _, b = tracker.track(jax.random.key(0), config_for("asvm", **kw), p, clip.frames, clip.boxes[0])
     # the confidence differs (it includes the ASVM's view), the model-update gate uses it,

@@ -67,7 +67,8 @@ def test_grid_histogram_close_to_full_pixel(natural, box):
 
 # Any box: the grid is a sample, so its error is a sampling error; it must not
 # exceed the multinomial bound and must shrink as G grows.
-@pytest.mark.parametrize("box", [(80, 60, 40, 30), (60, 40, 9, 13), (120.5, 30.2, 47.0, 35.5), (100, 70, 90, 70), (81.3, 58.7, 55.5, 31.2), (80, 60, 150, 110)])
+@pytest.mark.parametrize("box", [(80, 60, 40, 30), (60, 40, 9, 13), (120.5, 30.2, 47.0, 35.5), (100, 70, 90, 70),
+                                 (81.3, 58.7, 55.5, 31.2), (80, 60, 150, 110)])
 def test_grid_histogram_error_is_sampling_error(natural, box):
     ref = full_pixel_histogram(natural, box, 256)
     dist = {g: float(bhattacharyya_distance(box_histogram(natural, jnp.array(box, jnp.float32), n_bins=256, grid=g), ref)) for g in (12, 24, 48)}

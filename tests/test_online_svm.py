@@ -5,7 +5,7 @@ import pytest
 from sklearn.datasets import make_blobs, make_classification
 from sklearn.svm import SVC
 
-from jaxsal.online_svm import IncrementalSVM, OnlineSVC
+from jaxsal.svm.online import IncrementalSVM, OnlineSVC
 
 
 def _batch(K, y, C):

@@ -82,7 +82,8 @@ def test_motion_eq6():
         motion(a, b[:4])
 
 
-@pytest.mark.parametrize("hw, k, out", [((360, 640), 5, (72, 128)), ((720, 1280), 10, (72, 128)), ((96, 128), 1, (96, 128)), ((288, 352), 3, (96, 118)), ((1, 1), 1, (1, 1))])
+@pytest.mark.parametrize("hw, k, out", [((360, 640), 5, (72, 128)), ((720, 1280), 10, (72, 128)), ((96, 128), 1, (96, 128)),
+                                        ((288, 352), 3, (96, 118)), ((1, 1), 1, (1, 1))])
 def test_working_shape(hw, k, out):
     assert working_factor(*hw) == k and working_shape(*hw) == out
 

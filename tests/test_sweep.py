@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 from jaxsal import sweep
-from jaxsal.config import TrackerParams, config_for
+from jaxsal.params import TrackerParams, stack_params
+from jaxsal.presets import preset
 from jaxsal.synthetic import synthetic_clip
 from jaxsal.tracker import track
 
-CFG = config_for("fused", n_particles=16, chunk=4, grid=10, saliency_grid=8, long_side=32)
-ROWS = [{"lam": 8.0}, {"lam": 30.0, "sigma_pos": 0.1}, {"pft_sigma": 2.0}, {"gamma": 0.0, "lam_ring": 0.0}]
+CFG, _ = preset("fused", n_particles=16, chunk=4, grid=10, saliency_grid=8, long_side=32)
+ROWS = [{"lam": 8.0}, {"lam": 30.0, "sigma_pos": 0.1}, {"pft_sigma": 2.0}, {"svm_weight": 0.0, "lam_ring": 0.0}]
 CHILD = Path(__file__).with_name("sweep_child.py")
 
 
@@ -28,7 +29,7 @@ def clip():
 
 @pytest.fixture(scope="module")
 def swept(clip):
-    return sweep.sweep_sequence(jax.random.key(5), CFG, sweep.stack_params(ROWS), clip.frames, clip.boxes[0], batch=2)
+    return sweep.sweep_sequence(jax.random.key(5), CFG, stack_params(ROWS), clip.frames, clip.boxes[0], block=2)
 
 
 def test_rows_equal_track_one_at_a_time(clip, swept):
@@ -38,29 +39,29 @@ def test_rows_equal_track_one_at_a_time(clip, swept):
         np.testing.assert_allclose(swept[i], np.asarray(one.box), atol=2e-3, err_msg=str(row))
 
 
-def test_rows_do_not_depend_on_the_batching(clip, swept):
-    # batch=2 puts the pft_sigma=2 row alone (padded); batch=None runs each pft_sigma group at once.
-    other = sweep.sweep_sequence(jax.random.key(5), CFG, sweep.stack_params(ROWS), clip.frames, clip.boxes[0], batch=None)
-    np.testing.assert_allclose(other, swept, atol=1e-4)
+def test_rows_do_not_depend_on_their_block(clip, swept):
+    # block=2 puts the pft_sigma=2 row alone (padded); in another order each row sits elsewhere
+    # in its block, beside other rows: a row's boxes do not depend on its neighbours.
+    order = [3, 1, 0, 2]
+    other = sweep.sweep_sequence(jax.random.key(5), CFG, stack_params([ROWS[i] for i in order]), clip.frames, clip.boxes[0], block=2)
+    np.testing.assert_array_equal(other, swept[order])
     assert not np.allclose(swept[0], swept[1])  # the settings really differ
 
 
-def test_batches_group_by_pft_sigma_and_pad_to_one_size():
-    prm = sweep.stack_params([{"pft_sigma": 1.0}, {}, {"pft_sigma": 1.0}, {}, {}])
-    batches = sweep._batches(prm, 2)
-    assert [b.tolist() for b in batches] == [[0, 2], [1, 3], [4]]
-    assert sweep._batch_size(prm, 2, 1) == 2
-    assert sweep._batch_size(prm, 2, 4) == 4
-    assert sweep._batch_size(prm, None, 1) == 3
+def test_calls_group_by_feature_parameters():
+    prm = stack_params([{"pft_sigma": 1.0}, {}, {"pft_sigma": 1.0}, {}, {}])
+    assert [b.tolist() for b in sweep.plan(prm, 2, 1)] == [[0, 2], [1, 3], [4]]
+    assert [b.tolist() for b in sweep.plan(prm, 1, 2)] == [[0, 2], [1, 3], [4]]
+    assert [b.tolist() for b in sweep.plan(prm, 3, 1)] == [[0, 2], [1, 3, 4]]
 
 
 def test_bad_shapes_are_refused(clip):
     with pytest.raises(ValueError, match=r"\(P,\)"):
         sweep.sweep_sequence(jax.random.key(0), CFG, TrackerParams(), clip.frames, clip.boxes[0])
     with pytest.raises(ValueError, match="NaN"):
-        sweep.sweep_sequence(jax.random.key(0), CFG, sweep.stack_params([{"lam": float("nan")}]), clip.frames, clip.boxes[0])
+        sweep.sweep_sequence(jax.random.key(0), CFG, stack_params([{"lam": float("nan")}]), clip.frames, clip.boxes[0])
     with pytest.raises(ValueError, match="outside"):
-        sweep.sweep_sequence(jax.random.key(0), CFG, sweep.stack_params(ROWS), clip.frames, [500, 500, 10, 10])
+        sweep.sweep_sequence(jax.random.key(0), CFG, stack_params(ROWS), clip.frames, [500, 500, 10, 10])
 
 
 def test_config_id_is_stable_and_distinguishes():
@@ -69,7 +70,7 @@ def test_config_id_is_stable_and_distinguishes():
     assert a == sweep.config_id(CFG, dict(TrackerParams()._asdict()), key)
     assert a != sweep.config_id(CFG, TrackerParams(lam=1.0)._asdict(), key)
     assert a != sweep.config_id(CFG, TrackerParams()._asdict(), jax.random.key(1))
-    assert a != sweep.config_id(config_for("color"), TrackerParams()._asdict(), key)
+    assert a != sweep.config_id(preset("color")[0], TrackerParams()._asdict(), key)
 
 
 def _child(*args, devices):
@@ -88,15 +89,16 @@ def _wait(*procs, timeout=300):
 @pytest.fixture(scope="module")
 def four_devices(tmp_path_factory):
     d = tmp_path_factory.mktemp("four")
-    _wait(_child(str(d / "mesh4.npy"), "--also-single", str(d / "mesh1.npy"), devices=4))
-    return np.load(d / "mesh4.npy"), np.load(d / "mesh1.npy")
+    _wait(_child(str(d / "mesh4.npy"), "--also-single", str(d / "mesh1.npy"), "--also-two", str(d / "mesh2.npy"), devices=4))
+    return np.load(d / "mesh4.npy"), np.load(d / "mesh1.npy"), np.load(d / "mesh2.npy")
 
 
-def test_sharded_over_four_devices_equals_unsharded(four_devices):
-    sharded, single = four_devices
+def test_sharded_over_one_two_or_four_devices_is_bit_identical(four_devices):
+    sharded, single, two = four_devices
     assert sharded.shape == (8, 10, 4) and np.all(np.isfinite(sharded))
-    # Same rows, different per-device block shapes: equal up to float round-off.
-    np.testing.assert_allclose(sharded, single, atol=1e-3)
+    # Every setting runs through the same compiled per-device block: identical boxes.
+    np.testing.assert_array_equal(sharded, single)
+    np.testing.assert_array_equal(two, single)
 
 
 def test_two_processes_with_gloo_equal_one_process(tmp_path, four_devices):
@@ -112,6 +114,19 @@ def test_two_processes_with_gloo_equal_one_process(tmp_path, four_devices):
     np.testing.assert_array_equal(np.load(tmp_path / "p0.npy"), four_devices[0])
 
 
+def test_a_data_error_on_one_process_stops_every_process_promptly(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    coord = ["--coordinator", f"127.0.0.1:{port}", "--processes", "2", "--fail-process", "1"]
+    procs = [_child(str(tmp_path / f"p{i}.npy"), *coord, "--process-id", str(i), devices=1) for i in (0, 1)]
+    outs = [p.communicate(timeout=120)[0] for p in procs]  # not JAX's heartbeat timeout
+    for p, out in zip(procs, outs):
+        assert p.returncode == 2, out[-2000:]
+        assert "DataError:" in out and "frame 3 cannot be decoded" in out, out[-2000:]
+    assert "process 1: clip: frame 3" in outs[0]  # process 0 names the process that failed
+
+
 def test_evaluate_params_scores_stores_and_resumes(tmp_path, clip, monkeypatch):
     from jaxsal.datasets import Sequence
 
@@ -124,8 +139,8 @@ def test_evaluate_params_scores_stores_and_resumes(tmp_path, clip, monkeypatch):
         loads.append(seq.name)
         return frames[seq.name]
 
-    prm = sweep.stack_params(ROWS)
-    res = sweep.evaluate_params(jax.random.key(5), CFG, prm, seqs, batch=2, per_frame=True, store=tmp_path, load_frames=load)
+    prm = stack_params(ROWS)
+    res = sweep.evaluate_params(jax.random.key(5), CFG, prm, seqs, block=2, per_frame=True, store=tmp_path, load_frames=load)
     assert res.auc.shape == (4, 2) and np.all((res.auc >= 0) & (res.auc <= 1))
     assert len(res.iou[0][0]) == 10 and len(res.iou[0][1]) == 8
     files = sorted((tmp_path / "runs").rglob("*.json"))
@@ -134,12 +149,12 @@ def test_evaluate_params_scores_stores_and_resumes(tmp_path, clip, monkeypatch):
     assert {"auc", "precision_20", "iou", "config", "sequence"} <= set(rec)
     # A rerun loads everything, runs nothing.
     loads.clear()
-    again = sweep.evaluate_params(jax.random.key(5), CFG, prm, seqs, batch=2, per_frame=True, store=tmp_path, load_frames=load)
+    again = sweep.evaluate_params(jax.random.key(5), CFG, prm, seqs, block=2, per_frame=True, store=tmp_path, load_frames=load)
     assert loads == [] and again.stats.programs == 0
     np.testing.assert_array_equal(again.auc, res.auc)
     # Lose one result: only that sequence's batch runs again, with identical numbers.
     (tmp_path / "runs" / "b" / f"{res.ids[3]}.json").unlink()
-    third = sweep.evaluate_params(jax.random.key(5), CFG, prm, seqs, batch=2, per_frame=True, store=tmp_path, load_frames=load)
+    third = sweep.evaluate_params(jax.random.key(5), CFG, prm, seqs, block=2, per_frame=True, store=tmp_path, load_frames=load)
     assert loads == ["b"]
     np.testing.assert_array_equal(third.auc, res.auc)
     np.testing.assert_array_equal(third.iou[3][1], res.iou[3][1])
@@ -156,22 +171,22 @@ def test_duplicates_run_once_and_stale_results_are_recomputed(tmp_path, clip):
         return clip.frames
 
     rows = [ROWS[0], ROWS[1], dict(ROWS[0])]
-    prm = sweep.stack_params(rows)
-    res = sweep.evaluate_params(jax.random.key(5), CFG, prm, [seq], batch=2, store=tmp_path, load_frames=load)
+    prm = stack_params(rows)
+    res = sweep.evaluate_params(jax.random.key(5), CFG, prm, [seq], block=2, store=tmp_path, load_frames=load)
     assert res.stats.duplicates == 1 and res.ids[0] == res.ids[2]
     np.testing.assert_array_equal(res.auc[0], res.auc[2])
     (folder,) = (tmp_path / "runs").iterdir()
     assert folder.name.startswith("a_b-") and len(list(folder.iterdir())) == 2
     # Another batch size moves results by round-off: the stored ones are not reused.
     loads.clear()
-    sweep.evaluate_params(jax.random.key(5), CFG, prm, [seq], batch=1, store=tmp_path, load_frames=load)
+    sweep.evaluate_params(jax.random.key(5), CFG, prm, [seq], block=1, store=tmp_path, load_frames=load)
     assert loads == ["a b"]
     # Edited ground truth: recomputed too.
     gt = clip.boxes.copy()
     gt[5] += 1.0
     loads.clear()
     edited = Sequence("a b", None, None, gt, (), clip.boxes[0], 10)
-    sweep.evaluate_params(jax.random.key(5), CFG, prm, [edited], batch=1, store=tmp_path, load_frames=load)
+    sweep.evaluate_params(jax.random.key(5), CFG, prm, [edited], block=1, store=tmp_path, load_frames=load)
     assert loads == ["a b"]
     # A start box outside the frames is a DataError naming the sequence.
     far = Sequence("far", None, None, np.tile([500.0, 500.0, 10.0, 10.0], (10, 1)), (), np.array([500.0, 500.0, 10.0, 10.0]), 10)

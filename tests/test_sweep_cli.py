@@ -7,7 +7,7 @@ import re
 import signal
 import subprocess
 import sys
-import time
+from pathlib import Path
 
 import cv2
 import pytest
@@ -80,6 +80,22 @@ def test_sweep_writes_tables_and_skips_bad_configurations(data, tmp_path, capsys
     assert main(["sweep", str(root), "--grid", str(grid), "--out", str(out), "--per-frame"]) == 0
     assert "0 programs" in capsys.readouterr().out
     assert json.loads((out / "results.json").read_text())["configurations"] == rows
+    # Cross-validated, from the same stored results (nothing runs): leave one sequence out.
+    assert main(["sweep", str(root), "--grid", str(grid), "--out", str(out), "--per-frame", "--folds", "3"]) == 0
+    cap = capsys.readouterr()
+    assert "0 programs" in cap.out and "cross-validated auc (3 folds, seed 0)" in cap.out
+    cv = json.loads((out / "results.json").read_text())["cross_validation"]
+    assert sorted(sum(cv["folds"], [])) == ["S0", "S1", "S2"] and len(cv["chosen"]) == 3
+    by_index = {r["config"]: r for r in rows}
+    for held, chosen in zip(cv["folds"], cv["chosen"]):
+        (name,) = held
+        train = [s for s in ("S0", "S1", "S2") if s != name]
+        best = max(sorted(by_index), key=lambda c: sum(by_index[c][f"auc:{t}"] for t in train))
+        assert chosen == best  # chosen on the other sequences only
+        assert cv["per_sequence"][name] == pytest.approx(by_index[chosen][f"auc:{name}"])
+    assert cv["final"] == rows[0]["config"] and cv["final_params"] == {k: rows[0][k] for k in ("lam", "sigma_pos")}
+    assert main(["sweep", str(root), "--grid", str(grid), "--out", str(out), "--folds", "4"]) == 2
+    _one_line_error(capsys, "--folds 4: only 3 sequences")
 
 
 @pytest.mark.parametrize(("text", "needle"), [
@@ -133,17 +149,12 @@ def test_killed_sweep_resumes_to_the_same_results(data, tmp_path):
     full = subprocess.run(_sweep_cmd(root, grid, tmp_path / "full"), env=env, capture_output=True, text=True, timeout=300, check=False)
     assert full.returncode == 0, full.stderr[-2000:]
     out = tmp_path / "killed"
-    proc = subprocess.Popen(_sweep_cmd(root, grid, out), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        if len(list((out / "runs").glob("*/*.json"))) >= 4:  # the first sequence is done
-            break
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+    # Killed from a hook right after the 6th result file is written (mid-way through the second sequence).
+    child = [sys.executable, str(Path(__file__).with_name("kill_child.py")), "6", "--", *_sweep_cmd(root, grid, out)[3:]]
+    proc = subprocess.run(child, env=env, capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
     finished = list((out / "runs").glob("*/*.json"))
-    assert 4 <= len(finished) < 12, "the kill should land between the first and the last sequence"
+    assert len(finished) == 6  # the ones written before the kill, whole
     assert not (out / "results.csv").exists()
     again = subprocess.run(_sweep_cmd(root, grid, out), env=env, capture_output=True, text=True, timeout=300, check=False)
     assert again.returncode == 0, again.stderr[-2000:]

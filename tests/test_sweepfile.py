@@ -8,7 +8,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jaxsal.config import TRACKER_MODES, TrackerParams
+from jaxsal.params import TrackerParams
+from jaxsal.presets import PRESETS as TRACKER_MODES
 from jaxsal.sweepfile import (
     MAX_CONFIGURATIONS,
     Range,
@@ -35,7 +36,7 @@ metric = "precision_20"
 
 [params]
 lam = [10.0, 17.5, 25]
-gamma = { min = 0.0, max = 4.0, num = 5 }
+svm_weight = { min = 0.0, max = 4.0, num = 5 }
 sigma_pos = 0.2
 """
 
@@ -77,8 +78,8 @@ def test_example_docstring_format_parses():
     assert spec.metric == "precision_20"
     assert spec.fixed == {"sigma_pos": 0.2}
     assert spec.axes == {"lam": (10.0, 17.5, 25.0)}
-    assert spec.ranges == {"gamma": Range(0.0, 4.0, 5, False)}
-    assert spec.order == ("lam", "gamma", "sigma_pos")
+    assert spec.ranges == {"svm_weight": Range(0.0, 4.0, 5, False)}
+    assert spec.order == ("lam", "svm_weight", "sigma_pos")
     assert all(type(v) is float for v in spec.axes["lam"])
 
 
@@ -99,17 +100,17 @@ def test_grid_order_and_size():
     spec = parse_sweep(DOC)
     configs = configurations(spec)
     assert len(configs) == 15 == spec.grid_size()
-    assert configs[0] == {"lam": 10.0, "gamma": 0.0, "sigma_pos": 0.2}
-    assert [c["gamma"] for c in configs[:5]] == [0.0, 1.0, 2.0, 3.0, 4.0]  # last swept field fastest
+    assert configs[0] == {"lam": 10.0, "svm_weight": 0.0, "sigma_pos": 0.2}
+    assert [c["svm_weight"] for c in configs[:5]] == [0.0, 1.0, 2.0, 3.0, 4.0]  # last swept field fastest
     assert [c["lam"] for c in configs[::5]] == [10.0, 17.5, 25.0]
-    assert all(list(c) == ["lam", "gamma", "sigma_pos"] for c in configs)
+    assert all(list(c) == ["lam", "svm_weight", "sigma_pos"] for c in configs)
     assert all(type(v) is float for c in configs for v in c.values())
     assert configurations(spec) == configs  # deterministic
 
 
 def test_grid_file_order_range_first():
     spec = parse_sweep("[params]\ngamma = { min = 1, max = 2, num = 2 }\nlam = [5, 6, 7]\n")
-    assert [(c["gamma"], c["lam"]) for c in configurations(spec)] == [
+    assert [(c["svm_weight"], c["lam"]) for c in configurations(spec)] == [
         (1.0, 5.0), (1.0, 6.0), (1.0, 7.0), (2.0, 5.0), (2.0, 6.0), (2.0, 7.0)]
 
 
@@ -124,13 +125,13 @@ def test_log_grid_is_geometric_with_exact_endpoints():
 
 def test_nothing_swept_gives_one_configuration():
     spec = parse_sweep("[params]\nlam = 3\ngamma = 1.5\n")
-    assert configurations(spec) == [{"lam": 3.0, "gamma": 1.5}]
-    assert configurations(spec, random=7, seed=1) == [{"lam": 3.0, "gamma": 1.5}]
+    assert configurations(spec) == [{"lam": 3.0, "svm_weight": 1.5}]
+    assert configurations(spec, random=7, seed=1) == [{"lam": 3.0, "svm_weight": 1.5}]
 
 
 def test_range_without_num_needs_random():
     spec = parse_sweep("[params]\nlam = [1, 2]\ngamma = { min = 0, max = 4 }\n", "s.toml")
-    with pytest.raises(SweepFileError, match=r"^s\.toml: \[params\] gamma: needs num = N for a grid, or use --random K$"):
+    with pytest.raises(SweepFileError, match=r"^s\.toml: \[params\] svm_weight: needs num = N for a grid, or use --random K$"):
         configurations(spec)
     assert spec.grid_size() is None
     assert len(configurations(spec, random=3)) == 3
@@ -151,7 +152,7 @@ def test_grid_too_large_refused():
 RANDOM_DOC = """
 [params]
 lam = [10.0, 17.5, 25.0]
-gamma = { min = 0.5, max = 4.0 }
+svm_weight = { min = 0.5, max = 4.0 }
 svm_C = { min = 0.001, max = 1000, log = true, num = 2 }
 sigma_pos = 0.2
 """
@@ -163,13 +164,13 @@ def test_random_deterministic_and_within_bounds():
     assert a == configurations(spec, random=400, seed=7)
     assert a != configurations(spec, random=400, seed=8)
     assert len(a) == 400
-    assert all(list(c) == ["lam", "gamma", "svm_C", "sigma_pos"] for c in a)
+    assert all(list(c) == ["lam", "svm_weight", "svm_C", "sigma_pos"] for c in a)
     assert all(type(v) is float for c in a for v in c.values())
     assert {c["lam"] for c in a} == {10.0, 17.5, 25.0}
     assert all(c["sigma_pos"] == 0.2 for c in a)
-    gammas = [c["gamma"] for c in a]
-    assert all(0.5 <= g <= 4.0 for g in gammas)
-    assert len(set(gammas)) == 400  # continuous, not the grid
+    weights = [c["svm_weight"] for c in a]
+    assert all(0.5 <= g <= 4.0 for g in weights)
+    assert len(set(weights)) == 400  # continuous, not the grid
     cs = [c["svm_C"] for c in a]
     assert all(0.001 <= c <= 1000 for c in cs)
     # log-uniform: about half the draws below the geometric midpoint 1 (uniform would give ~0.1%)
@@ -225,7 +226,7 @@ def test_split_valid_saliency_weights_and_defaults():
 
 
 def test_describe():
-    assert describe({"lam": 17.5, "gamma": 2.0}) == "lam=17.5 gamma=2"
+    assert describe({"lam": 17.5, "svm_weight": 2.0}) == "lam=17.5 svm_weight=2"
     assert describe({"svm_C": 1e-5, "lam": float("-inf")}) == "svm_C=1e-05 lam=-inf"
 
 
@@ -273,23 +274,23 @@ ERRORS = [
     ("[params]\nlam = [1.0, true]\n", "[params] lam: element 2 must be a number, got a boolean"),
     ("[params]\nlam = [1.0, '2']\n", "[params] lam: element 2 must be a number, got a string"),
     ("[params]\nlam = [1.0, {min = 1, max = 2}]\n", "[params] lam: element 2 must be a number, got a table"),
-    ("[params]\nlam = [1e10, 1000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000]\n",
+    ("[params]\nlam = [1e10, 1000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000]\n",  # noqa: E501 - a literal that overflows float64
      "[params] lam: 1000"),
-    ("[params]\ngamma = { min = 0, max = 1, step = 0.1 }\n", "[params] gamma: unknown range key 'step'"),
-    ("[params]\ngamma = { min = 0, max = 1, nm = 3 }\n", "[params] gamma: unknown range key 'nm' (did you mean 'num'?)"),
-    ("[params]\ngamma = { max = 1 }\n", "[params] gamma: a range needs min (it has max)"),
-    ("[params]\ngamma = { min = 1 }\n", "[params] gamma: a range needs max (it has min)"),
-    ("[params]\ngamma = {}\n", "[params] gamma: a range needs min (it has no keys)"),
-    ("[params.gamma]\nmin = 0\n", "[params] gamma: a range needs max"),
-    ("[params]\ngamma = { min = 4, max = 1 }\n", "[params] gamma: min (4) is above max (1)"),
-    ("[params]\ngamma = { min = '0', max = 1 }\n", "[params] gamma: min must be a number, got a string"),
-    ("[params]\ngamma = { min = 0, max = false }\n", "[params] gamma: max must be a number, got a boolean"),
-    ("[params]\ngamma = { min = 0, max = 1, log = true }\n", "[params] gamma: log = true needs min > 0, got min = 0"),
-    ("[params]\ngamma = { min = -1, max = 1, log = true }\n", "[params] gamma: log = true needs min > 0, got min = -1"),
-    ("[params]\ngamma = { min = 1, max = 2, log = 'yes' }\n", "[params] gamma: log must be true or false, got a string"),
-    ("[params]\ngamma = { min = 1, max = 2, num = 0 }\n", "[params] gamma: num: must be an integer >= 1, got 0"),
-    ("[params]\ngamma = { min = 1, max = 2, num = 2.5 }\n", "[params] gamma: num: must be an integer >= 1, got 2.5"),
-    ("[params]\ngamma = { min = 1, max = 2, num = true }\n", "[params] gamma: num: must be an integer >= 1, got a boolean"),
+    ("[params]\ngamma = { min = 0, max = 1, step = 0.1 }\n", "[params] svm_weight: unknown range key 'step'"),
+    ("[params]\ngamma = { min = 0, max = 1, nm = 3 }\n", "[params] svm_weight: unknown range key 'nm' (did you mean 'num'?)"),
+    ("[params]\ngamma = { max = 1 }\n", "[params] svm_weight: a range needs min (it has max)"),
+    ("[params]\ngamma = { min = 1 }\n", "[params] svm_weight: a range needs max (it has min)"),
+    ("[params]\ngamma = {}\n", "[params] svm_weight: a range needs min (it has no keys)"),
+    ("[params.svm_weight]\nmin = 0\n", "[params] svm_weight: a range needs max"),
+    ("[params]\ngamma = { min = 4, max = 1 }\n", "[params] svm_weight: min (4) is above max (1)"),
+    ("[params]\ngamma = { min = '0', max = 1 }\n", "[params] svm_weight: min must be a number, got a string"),
+    ("[params]\ngamma = { min = 0, max = false }\n", "[params] svm_weight: max must be a number, got a boolean"),
+    ("[params]\ngamma = { min = 0, max = 1, log = true }\n", "[params] svm_weight: log = true needs min > 0, got min = 0"),
+    ("[params]\ngamma = { min = -1, max = 1, log = true }\n", "[params] svm_weight: log = true needs min > 0, got min = -1"),
+    ("[params]\ngamma = { min = 1, max = 2, log = 'yes' }\n", "[params] svm_weight: log must be true or false, got a string"),
+    ("[params]\ngamma = { min = 1, max = 2, num = 0 }\n", "[params] svm_weight: num: must be an integer >= 1, got 0"),
+    ("[params]\ngamma = { min = 1, max = 2, num = 2.5 }\n", "[params] svm_weight: num: must be an integer >= 1, got 2.5"),
+    ("[params]\ngamma = { min = 1, max = 2, num = true }\n", "[params] svm_weight: num: must be an integer >= 1, got a boolean"),
 ]
 
 
@@ -329,8 +330,8 @@ def test_load_errors(tmp_path):
     with pytest.raises(SweepFileError, match=rf"^{re.escape(str(bad))}: invalid TOML"):
         load_sweep(bad)
     unknown = tmp_path / "sweep.toml"
-    unknown.write_text("[params]\ngama = [1, 2]\n", encoding="utf-8")
-    with pytest.raises(SweepFileError, match=r"sweep\.toml: \[params\] gama: unknown parameter \(did you mean 'gamma'\?\)"):
+    unknown.write_text("[params]\nsvm_wieght = [1, 2]\n", encoding="utf-8")
+    with pytest.raises(SweepFileError, match=r"sweep\.toml: \[params\] svm_wieght: unknown parameter \(did you mean 'svm_weight'\?\)"):
         load_sweep(unknown)
 
 
@@ -420,7 +421,7 @@ RANGES = st.fixed_dictionaries(
     optional={"num": INTS.map(str), "log": st.booleans().map(lambda b: "true" if b else "false")},
 ).map(lambda d: "{ " + ", ".join(f"{k} = {v}" for k, v in d.items()) + " }")
 ENTRIES = st.lists(st.tuples(KEYS, st.one_of(VALUES, RANGES)), max_size=6, unique_by=lambda kv: kv[0])
-TABLE_NAMES = st.one_of(st.sampled_from(["sweep", "params", "params.gamma", "sweeps", "Params"]), KEYS)
+TABLE_NAMES = st.one_of(st.sampled_from(["sweep", "params", "params.svm_weight", "sweeps", "Params"]), KEYS)
 TABLES = st.one_of(st.sampled_from(["params", "sweep"]), st.sampled_from(["params", "sweep"]), st.none(), TABLE_NAMES)
 DOCUMENTS = st.lists(st.tuples(TABLES, ENTRIES), max_size=3).map(
     lambda tables: "\n".join(

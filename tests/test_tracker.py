@@ -7,9 +7,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxsal import tracker
+from jaxsal import boxes, kernel, particle, tracker
+from jaxsal.config import TrackerConfig
+from jaxsal.params import TrackerParams
+from jaxsal.state import Info, TrackerState
+from jaxsal.sweep import count_compilations
 from jaxsal.synthetic import synthetic_clip
-from jaxsal.tracker import Info, TrackerConfig, TrackerParams, TrackerState, init, step, track, track_batch
+from jaxsal.tracker import init, step, track, track_batch
 
 CFG = TrackerConfig(n_particles=32, chunk=4, grid=12, saliency_grid=8, long_side=40)
 PRM = TrackerParams()
@@ -22,9 +26,11 @@ def clip():
 
 def test_box_conversions_roundtrip():
     b = np.array([10.0, 20.0, 30.0, 40.0])
-    c = np.asarray(tracker.xywh_to_cxcywh(b))
+    c = np.asarray(boxes.xywh_to_cxcywh(b))
     np.testing.assert_allclose(c, [9.0 + 15.0, 19.0 + 20.0, 30.0, 40.0])
-    np.testing.assert_allclose(tracker.cxcywh_to_xywh(c), b)
+    np.testing.assert_allclose(boxes.cxcywh_to_xywh(c), b)
+    np.testing.assert_allclose(boxes.cv_to_xywh(boxes.xywh_to_cv(b)), b)
+    np.testing.assert_allclose(boxes.xywh_to_cv(b), [9.0, 19.0, 30.0, 40.0])
 
 
 def test_same_key_same_boxes_and_other_key_differs(clip):
@@ -40,7 +46,7 @@ def test_same_key_same_boxes_and_other_key_differs(clip):
 def test_scan_equals_python_step_loop(clip):
     key = jax.random.key(5)
     _, info = track(key, CFG, PRM, clip.frames, clip.boxes[0])
-    keys = jax.random.split(key, len(clip.frames))
+    keys = tracker.frame_keys(key, 0, len(clip.frames))
     state = init(keys[0], CFG, PRM, clip.frames[0], clip.boxes[0], next_frame=clip.frames[1])
     boxes = [np.asarray(clip.boxes[0], np.float32)]
     for t in range(1, len(clip.frames)):
@@ -51,18 +57,53 @@ def test_scan_equals_python_step_loop(clip):
 
 def test_chunking_does_not_change_boxes(clip):
     _, a = track(jax.random.key(2), CFG, PRM, clip.frames, clip.boxes[0])
-    other = TrackerConfig(**{**CFG.__dict__, "chunk": 3})
+    other = CFG.replace(chunk=3)
     _, b = track(jax.random.key(2), other, PRM, clip.frames, clip.boxes[0])
     np.testing.assert_allclose(a.box, b.box, atol=2e-3)
+    # frames arriving one at a time, or in uneven chunks, give the same boxes
+    _, c = track(jax.random.key(2), CFG, PRM, iter(list(clip.frames)), clip.boxes[0])
+    np.testing.assert_array_equal(a.box, c.box)
+    _, d = track(jax.random.key(2), CFG, PRM, [clip.frames[:1], clip.frames[1:6], clip.frames[6:]], clip.boxes[0])
+    np.testing.assert_array_equal(a.box, d.box)
 
 
-def test_step_with_precomputed_features(clip):
-    key = jax.random.key(4)
-    state = init(key, CFG, PRM, clip.frames[0], clip.boxes[0])
-    feats = tracker.frame_features(CFG, PRM, clip.frames[1], state.prev_intensity)
-    s1, i1 = step(key, CFG, PRM, state, clip.frames[1])
-    s2, i2 = step(key, CFG, PRM, state, None, feats, frame_hw=clip.frames.shape[1:3])
-    np.testing.assert_allclose(i1.box, i2.box, atol=1e-4)
+def test_kernel_traces_under_jit_vmap_and_scan(clip):
+    """The public kernel is pure: its init and step jit, vmap over settings and scan."""
+    k = kernel.build(CFG, clip.frames.shape[1:3])
+    prm = PRM.as_arrays()
+    feats = k.features(prm, clip.frames, None)
+    f0 = jax.tree_util.tree_map(lambda a: a[0], feats)
+    rest = jax.tree_util.tree_map(lambda a: a[1:], feats)
+    state = jax.jit(k.init)(jax.random.key(0), prm, f0, jnp.asarray(clip.boxes[0], jnp.float32))
+    keys = tracker.frame_keys(jax.random.key(1), 1, len(clip.frames) - 1)
+    _, info = jax.jit(k.scan)(keys, prm, state, rest)
+    s, i = state, None
+    for t in range(len(clip.frames) - 1):
+        s, i = jax.jit(k.step)(keys[t], prm, s, jax.tree_util.tree_map(lambda a, t=t: a[t], rest))
+    np.testing.assert_allclose(info.box[-1], i.box, atol=2e-3)
+    lams = jnp.asarray([8.0, 30.0])
+    batch = jax.tree_util.tree_map(lambda v: jnp.full((2,), v), prm)._replace(lam=lams)
+    bstate = jax.vmap(k.init, in_axes=(None, 0, None, None))(jax.random.key(0), batch, f0, clip.boxes[0])
+    _, binfo = jax.jit(jax.vmap(k.scan, in_axes=(None, 0, 0, None)))(keys, batch, bstate, rest)
+    assert binfo.box.shape == (2, len(clip.frames) - 1, 4)
+    _, one = jax.jit(k.scan)(keys, prm._replace(lam=lams[1]), jax.jit(k.init)(jax.random.key(0), prm._replace(lam=lams[1]), f0, clip.boxes[0]), rest)
+    np.testing.assert_allclose(binfo.box[1], one.box, atol=2e-3)
+    # the frame-0 info matches what track reports
+    info0 = kernel.initial_info(CFG, state)
+    np.testing.assert_allclose(info0.box, clip.boxes[0], atol=1e-4)
+
+
+def test_several_targets_in_one_call_equal_separate_runs(clip):
+    """(K, 4) start boxes: one compiled call, target k keyed fold_in(key, k), as K separate runs."""
+    key = jax.random.key(8)
+    starts = np.stack([clip.boxes[0], clip.boxes[0] + [6.0, 4.0, 0.0, 0.0], [2.0, 2.0, 12.0, 10.0]])
+    state, info = track(key, CFG, PRM, clip.frames, starts)
+    assert info.box.shape == (3, len(clip.frames), 4) and state.particles.shape == (3, CFG.n_particles, 4)
+    for k, keyk in enumerate(tracker.target_keys(key, 3)):
+        _, one = track(keyk, CFG, PRM, clip.frames, starts[k])
+        np.testing.assert_allclose(info.box[k], one.box, atol=2e-3)
+    with pytest.raises(ValueError, match="target 1: box"):
+        track(key, CFG, PRM, clip.frames, np.stack([clip.boxes[0], [500.0, 500.0, 5.0, 5.0]]))
 
 
 def test_state_structure_and_dtypes_unchanged(clip):
@@ -77,10 +118,13 @@ def test_state_structure_and_dtypes_unchanged(clip):
 
 def test_no_recompilation_on_second_call(clip):
     track(jax.random.key(0), CFG, PRM, clip.frames, clip.boxes[0])
-    before = (tracker._chunk_jit._cache_size(), tracker._init_jit._cache_size())
     # same shapes, different T, different params values and key: nothing new to compile
-    track(jax.random.key(9), CFG, PRM._replace(lam=33.0, sigma_pos=0.2), clip.frames[:7], clip.boxes[0])
-    assert (tracker._chunk_jit._cache_size(), tracker._init_jit._cache_size()) == before
+    with count_compilations() as c:
+        track(jax.random.key(9), CFG, PRM._replace(lam=33.0, sigma_pos=0.2), clip.frames[:7], clip.boxes[0])
+    assert c["compiles"] == 0
+    with count_compilations() as c:  # a new config does compile (the counter counts)
+        track(jax.random.key(9), CFG.replace(n_particles=24), PRM, clip.frames[:7], clip.boxes[0])
+    assert c["compiles"] > 0
 
 
 def test_batch_equals_one_at_a_time(clip):
@@ -93,9 +137,9 @@ def test_batch_equals_one_at_a_time(clip):
         np.testing.assert_allclose(ib.box[i], one.box, atol=2e-3)
 
 
-@pytest.mark.parametrize("mode", tracker.MODES)
+@pytest.mark.parametrize("mode", ["color", "saliency", "fused"])
 def test_modes_alpha(clip, mode):
-    cfg = TrackerConfig(**{**CFG.__dict__, "mode": mode})
+    cfg = CFG.replace(likelihood=mode)
     _, info = track(jax.random.key(0), cfg, PRM, clip.frames[:5], clip.boxes[0])
     alpha = np.asarray(info.alpha[1:])
     if mode == "color":
@@ -109,7 +153,7 @@ def test_modes_alpha(clip, mode):
 def test_tracks_the_synthetic_target():
     clip = synthetic_clip(seed=1, n_frames=90, height=96, width=128, occlusion=None)
     frames, gt = clip.frames[:30], clip.boxes[:30]
-    cfg = TrackerConfig(n_particles=128, chunk=8, mode="color")
+    cfg = TrackerConfig(n_particles=128, chunk=8, likelihood="color")
     _, info = track(jax.random.key(0), cfg, PRM, frames, gt[0])
     from jaxsal.metrics import evaluate
 
@@ -137,7 +181,8 @@ def test_no_nan_no_degenerate_box(kind, x, y, w, h, seed):
     assert np.all((np.asarray(info.confidence) >= 0) & (np.asarray(info.confidence) <= 1))
 
 
-@pytest.mark.parametrize("box, match", [((1, 1, 0, 5), "positive width"), ((100, 1, 5, 5), "outside"), ((np.nan, 1, 5, 5), "finite"), ((1, 2, 3), "shape")])
+@pytest.mark.parametrize("box, match", [((1, 1, 0, 5), "positive width"), ((100, 1, 5, 5), "outside"), ((np.nan, 1, 5, 5), "finite"),
+                                        ((1, 2, 3), "shape")])
 def test_bad_boxes(clip, box, match):
     with pytest.raises(ValueError, match=match):
         track(jax.random.key(0), CFG, PRM, clip.frames, box)
@@ -150,8 +195,12 @@ def test_bad_frames_and_params(clip):
         track(jax.random.key(0), CFG, PRM, clip.frames.astype(np.int32), clip.boxes[0])
     with pytest.raises(ValueError, match="lam is NaN"):
         track(jax.random.key(0), CFG, PRM._replace(lam=float("nan")), clip.frames, clip.boxes[0])
-    with pytest.raises(ValueError, match="mode"):
-        TrackerConfig(mode="nope")
+    with pytest.raises(ValueError, match="likelihood"):
+        TrackerConfig(likelihood="nope")
+    with pytest.raises(ValueError, match="sigma_pos = -1 is below its minimum"):
+        track(jax.random.key(0), CFG, PRM._replace(sigma_pos=-1.0), clip.frames, clip.boxes[0])
+    with pytest.raises(ValueError, match=r"configuration 1\): lam is NaN"):
+        track_batch(jax.random.key(0), CFG, PRM._replace(lam=np.array([1.0, np.nan])), clip.frames, clip.boxes[0])
     with pytest.raises(ValueError, match="n_particles"):
         TrackerConfig(n_particles=0)
     with pytest.raises(ValueError, match=r"shape \(P,\)"):
@@ -160,7 +209,7 @@ def test_bad_frames_and_params(clip):
 
 # --------------------------------------------------------------------------- recorded particles
 
-REC = TrackerConfig(**{**CFG.__dict__, "record_particles": True})
+REC = CFG.replace(record_particles=True)
 # Resample on every frame, so a cloud recorded after resampling would not average to the estimate.
 RESAMPLE_ALWAYS = PRM._replace(resample_ess=1.0)
 
@@ -201,8 +250,8 @@ def test_recorded_particles_average_to_the_estimate(clip):
     # frame t's cloud is the one whose weighted mean is frame t's estimate (before resampling)
     np.testing.assert_allclose(_weighted_mean_boxes(info.particles, w)[1:], info.box[1:], atol=1e-3)
     # frame 0: init's cloud, equally weighted
-    state0 = init(jax.random.split(key, t)[0], REC, RESAMPLE_ALWAYS, clip.frames[0], clip.boxes[0], next_frame=clip.frames[1])
-    np.testing.assert_allclose(info.particles[0], tracker.particle.boxes_from_states(state0.particles), atol=1e-5)
+    state0 = init(tracker.frame_keys(key, 0, 1)[0], REC, RESAMPLE_ALWAYS, clip.frames[0], clip.boxes[0], next_frame=clip.frames[1])
+    np.testing.assert_allclose(info.particles[0], particle.boxes_from_states(state0.particles), atol=1e-5)
     np.testing.assert_allclose(w[0], 1.0 / n, rtol=1e-5)
     # step records the same
     _, one = step(jax.random.key(1), REC, RESAMPLE_ALWAYS, state0, clip.frames[1])
@@ -218,3 +267,17 @@ def test_recorded_particles_in_a_batch(clip):
     _, one = track(jax.random.key(3), REC, PRM._replace(lam=40.0), frames, clip.boxes[0])
     np.testing.assert_allclose(ib.particles[1], one.particles, atol=2e-3)
     np.testing.assert_allclose(_weighted_mean_boxes(ib.particles, ib.particle_weights)[:, 1:], ib.box[:, 1:], atol=1e-3)
+
+
+def test_a_failing_source_yields_every_frame_before_the_failure(clip):
+    def camera():
+        yield from clip.frames[:7]
+        raise RuntimeError("camera unplugged")
+
+    got = []
+    with pytest.raises(RuntimeError, match="unplugged"):
+        for seg in tracker.track_chunks(jax.random.key(0), CFG, PRM, camera(), clip.boxes[0]):
+            got.append(seg)
+    assert [s.start for s in got] == [0, 1, 4] and sum(s.frames.shape[0] for s in got) == 7
+    _, whole = track(jax.random.key(0), CFG, PRM, clip.frames[:7], clip.boxes[0])
+    np.testing.assert_array_equal(np.concatenate([s.info.box for s in got]), whole.box)

@@ -24,17 +24,17 @@ import jax
 import jax.numpy as jnp
 from jax.typing import ArrayLike
 
-__all__ = ["rgb_to_hsi", "hsi_bin_indices", "to_float_image", "intensity", "n_color_bins"]
+__all__ = ["rgb_to_hsi", "hsi_bin_indices", "to_float_image", "intensity", "n_color_bins", "atan2"]
 
 _TWO_PI = 2.0 * jnp.pi
 
 
-def _atan2(y: jax.Array, x: jax.Array) -> jax.Array:
+def atan2(y: jax.Array, x: jax.Array) -> jax.Array:
     """Vectorisable float32 ``arctan2`` (Cephes ``atanf`` polynomial after octant reduction).
 
     XLA's CPU ``atan2`` is scalar code and dominated the cost of a full-frame
     HSI conversion; this one is selects and a degree-9 polynomial, with an
-    absolute error below ``5e-7`` rad. ``_atan2(0, 0) = 0``.
+    absolute error below ``5e-7`` rad. ``atan2(0, 0) = 0``.
     """
     ax, ay = jnp.abs(x), jnp.abs(y)
     hi = jnp.maximum(ax, ay)
@@ -105,7 +105,7 @@ def rgb_to_hsi(frame: ArrayLike) -> jax.Array:
     total = r + g + b
     i = total * (scale / 3.0)
     # arctan2 form of the arccos hue: defined at G = B and on the grey axis.
-    theta = _atan2(jnp.sqrt(jnp.float32(3.0)) * (g - b), 2.0 * r - g - b)
+    theta = atan2(jnp.sqrt(jnp.float32(3.0)) * (g - b), 2.0 * r - g - b)
     h = jnp.mod(theta / _TWO_PI, 1.0)
     h = jnp.where(h >= 1.0, 0.0, h)  # mod of a tiny negative can round to 1.0
     safe_total = jnp.where(total > 0, total, 1.0)

@@ -36,7 +36,11 @@ from jax.typing import ArrayLike
 __all__ = [
     "grid_samples",
     "ring_samples",
+    "square_samples",
+    "cell_of",
     "box_histogram",
+    "box_cell_sums",
+    "box_gradient_histogram",
     "box_histograms",
     "saliency_bin_indices",
     "bhattacharyya",
@@ -44,7 +48,7 @@ __all__ = [
 ]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def ring_samples(grid: int, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """Samples of the elliptical ring around a box, for a background histogram.
 
@@ -69,7 +73,7 @@ def ring_samples(grid: int, scale: float) -> tuple[np.ndarray, np.ndarray]:
     return offsets, weights
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def grid_samples(grid: int) -> tuple[np.ndarray, np.ndarray]:
     """Sample offsets and Epanechnikov weights of the ``G x G`` box grid (eq. 4).
 
@@ -94,6 +98,32 @@ def grid_samples(grid: int) -> tuple[np.ndarray, np.ndarray]:
     offsets.setflags(write=False)
     weights.setflags(write=False)
     return offsets, weights
+
+
+@functools.cache
+def square_samples(grid: int) -> tuple[np.ndarray, np.ndarray]:
+    """All ``G x G`` sample offsets of a box's partition, each with weight 1 (for
+    descriptors with a spatial layout, where the corners count as much as the centre).
+
+    Returns:
+      ``(offsets, weights)`` as :func:`grid_samples`, ``G^2`` samples.
+    """
+    if grid < 1:
+        raise ValueError(f"grid must be >= 1, got {grid}")
+    c = (np.arange(grid, dtype=np.float64) + 0.5) / grid - 0.5
+    u, v = np.meshgrid(c, c, indexing="xy")
+    offsets = np.stack([u.ravel(), v.ravel()], axis=-1).astype(np.float32)
+    weights = np.ones(offsets.shape[0], np.float32)
+    offsets.setflags(write=False)
+    weights.setflags(write=False)
+    return offsets, weights
+
+
+def cell_of(offsets: np.ndarray, cells: int) -> np.ndarray:
+    """Cell index ``row * cells + col`` of each offset ``(u, v)`` in ``(-1/2, 1/2)`` on a ``cells x cells`` layout."""
+    col = np.clip(np.floor((np.asarray(offsets[:, 0], np.float64) + 0.5) * cells), 0, cells - 1)
+    row = np.clip(np.floor((np.asarray(offsets[:, 1], np.float64) + 0.5) * cells), 0, cells - 1)
+    return (row * cells + col).astype(np.int32)
 
 
 def saliency_bin_indices(saliency_map: ArrayLike, n_bins: int = 16) -> jax.Array:
@@ -156,6 +186,70 @@ def box_histogram(bin_map: ArrayLike, box: ArrayLike, *, n_bins: int, grid: int 
     # double-where safe division: no NaN (nor NaN gradient) for an empty box
     safe_total = jnp.where(total > 0, total, 1.0)
     return jnp.where(total > 0, hist / safe_total, 0.0)
+
+
+def box_cell_sums(
+    bin_map: ArrayLike,
+    box: ArrayLike,
+    *,
+    n_bins: int,
+    grid: int,
+    cells: int = 1,
+    square: bool = False,
+    weight_map: ArrayLike | None = None,
+) -> jax.Array:
+    """Unnormalised per-cell weighted bin counts of one box: ``(cells^2, n_bins)``.
+
+    One scatter-add over the box's samples (the Epanechnikov grid of
+    :func:`grid_samples`, or with ``square`` the uniform :func:`square_samples`)
+    into ``cell * n_bins + bin``. A sample's weight is its kernel weight times
+    ``weight_map`` at its pixel (e.g. a gradient magnitude); samples outside
+    the map count nothing.
+
+    Args:
+      bin_map: ``(H, W)`` integer bins in ``[0, n_bins)``.
+      box: ``(4,)`` ``(cx, cy, w, h)`` in map pixels.
+      n_bins, grid, cells, square: static.
+      weight_map: optional ``(H, W)`` non-negative per-pixel weights.
+    """
+    bin_map = jnp.asarray(bin_map)
+    box = jnp.asarray(box, jnp.float32)
+    offsets, weights = square_samples(int(grid)) if square else grid_samples(int(grid))
+    cell = cell_of(offsets, int(cells))
+    height, width = bin_map.shape
+    flat, inside = _sample_indices(box, jnp.asarray(offsets), height, width)
+    w = jnp.where(inside, jnp.asarray(weights), 0.0)
+    if weight_map is not None:
+        w = w * jnp.asarray(weight_map, jnp.float32).reshape(-1)[flat]
+    idx = jnp.asarray(cell) * int(n_bins) + bin_map.reshape(-1)[flat]
+    sums = jax.ops.segment_sum(w, idx, num_segments=int(cells) ** 2 * int(n_bins), indices_are_sorted=False)
+    return sums.reshape(int(cells) ** 2, int(n_bins))
+
+
+def box_gradient_histogram(orientation_map: ArrayLike, magnitude_map: ArrayLike, box: ArrayLike, *,
+                           n_orientations: int, grid: int = 16, cells: int = 4) -> jax.Array:
+    """A HOG-like descriptor of one box: magnitude-weighted orientation histograms of
+    ``cells x cells`` cells, ``(cells^2 * n_orientations,)``, normalised to sum 1 (all
+    zeros when the box holds no gradient), so that :func:`bhattacharyya` compares two.
+
+    Args:
+      orientation_map: ``(H, W)`` int orientation bins in ``[0, n_orientations)``.
+      magnitude_map: ``(H, W)`` gradient magnitudes.
+      box: ``(4,)`` ``(cx, cy, w, h)`` in map pixels.
+      n_orientations, grid, cells: static; ``grid`` samples per side (uniform weights).
+
+    Example:
+      >>> import jax.numpy as jnp
+      >>> from jaxsal.histogram import box_gradient_histogram
+      >>> ori = jnp.zeros((8, 8), jnp.int32); mag = jnp.ones((8, 8))
+      >>> box_gradient_histogram(ori, mag, jnp.array([4.0, 4.0, 8.0, 8.0]), n_orientations=2, grid=4, cells=1)
+      Array([1., 0.], dtype=float32)
+    """
+    sums = box_cell_sums(orientation_map, box, n_bins=n_orientations, grid=grid, cells=cells, square=True,
+                         weight_map=jnp.maximum(jnp.asarray(magnitude_map, jnp.float32), 0.0)).reshape(-1)
+    total = jnp.sum(sums)
+    safe = jnp.where(total > 0, total, 1.0)
+    return jnp.where(total > 0, sums / safe, 0.0)
 
 
 def box_histograms(bin_map: ArrayLike, boxes: ArrayLike, *, n_bins: int, grid: int = 24, ring: float | None = None) -> jax.Array:

@@ -69,14 +69,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
-from jaxsal.datasets import DataError, _parse_table, read_attributes, read_groundtruth
+from jaxsal.datasets import read_attributes, read_groundtruth
+from jaxsal.io import DataError, atomic_write_text, parse_table
 
 __all__ = [
     "SUCCESS_THRESHOLDS", "PRECISION_THRESHOLDS", "OTB_ATTRIBUTES", "iou", "center_error",
@@ -291,35 +290,6 @@ def summarize(per_sequence: Mapping[str, Mapping], attributes: Mapping[str, list
 
 
 # ----------------------------------------------------------------- files
-def _file_mode() -> int:
-    """The mode ``open()`` would give a new file: 0o666 less the process umask."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, _file_mode())  # mkstemp creates 0600; results are ordinary files
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path, text: str) -> Path:
-    """Writes ``text`` to ``path`` via a temporary file and ``os.replace`` (creates folders)."""
-    path = Path(path)
-    _atomic_write(path, text)
-    return path
-
-
 def _result_paths(results_dir, tracker: str, seq_name: str) -> tuple[Path, Path]:
     base = Path(results_dir) / tracker
     return base / f"{seq_name}.txt", base / "times" / f"{seq_name}_time.txt"
@@ -339,12 +309,12 @@ def write_results(results_dir, tracker: str, seq_name: str, boxes, times=None) -
     if boxes.ndim != 2 or boxes.shape[1] != 4:
         raise ValueError(f"boxes must be (T, 4), got {boxes.shape}")
     box_path, time_path = _result_paths(results_dir, tracker, seq_name)
-    _atomic_write(box_path, "".join(",".join(f"{v:.3f}" for v in row) + "\n" for row in boxes))
+    atomic_write_text(box_path, "".join(",".join(f"{v:.3f}" for v in row) + "\n" for row in boxes))
     if times is not None:
         t = np.asarray(times, np.float64).reshape(-1)
         if len(t) != len(boxes):
             raise ValueError(f"times has {len(t)} entries for {len(boxes)} boxes")
-        _atomic_write(time_path, "".join(f"{v:.8f}\n" for v in t))
+        atomic_write_text(time_path, "".join(f"{v:.8f}\n" for v in t))
     return box_path
 
 
@@ -352,7 +322,7 @@ def read_results(results_dir, tracker: str, seq_name: str) -> tuple[np.ndarray, 
     """Reads what :func:`write_results` wrote: ``(boxes (T, 4), times (T,) or None)``."""
     box_path, time_path = _result_paths(results_dir, tracker, seq_name)
     boxes = read_groundtruth(box_path)
-    times = _parse_table(time_path, (1,))[:, 0] if time_path.is_file() else None
+    times = parse_table(time_path, (1,))[:, 0] if time_path.is_file() else None
     if times is not None and len(times) != len(boxes):
         raise DataError(f"{time_path}: {len(times)} times for {len(boxes)} boxes in {box_path.name}")
     return boxes, times
@@ -377,7 +347,7 @@ def _jsonable(x):
 def write_report(path, report: Mapping) -> Path:
     """Writes ``report`` as indented JSON atomically; NaN/inf become ``null``."""
     path = Path(path)
-    _atomic_write(path, json.dumps(_jsonable(report), indent=1, allow_nan=False) + "\n")
+    atomic_write_text(path, json.dumps(_jsonable(report), indent=1, allow_nan=False) + "\n")
     return path
 
 

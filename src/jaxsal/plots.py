@@ -9,14 +9,15 @@ import numpy as np
 
 from jaxsal.metrics import PRECISION_THRESHOLDS, SUCCESS_THRESHOLDS
 
-__all__ = ["PlotUnavailable", "otb_plots", "sweep_plots"]
+__all__ = ["PlotUnavailable", "pyplot", "otb_plots", "sweep_plots"]
 
 
 class PlotUnavailable(RuntimeError):
     """matplotlib is not installed."""
 
 
-def _pyplot():
+def pyplot():
+    """``matplotlib.pyplot`` with the non-interactive Agg backend; :class:`PlotUnavailable` without matplotlib."""
     try:
         import matplotlib
     except ImportError:
@@ -40,7 +41,7 @@ def otb_plots(curves: Mapping[str, Mapping], out: str | Path, *, title: str = ""
     Returns:
       The two paths written.
     """
-    plt = _pyplot()
+    plt = pyplot()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -78,7 +79,7 @@ def sweep_plots(rows: Sequence[Mapping], params: Sequence[str], out: str | Path,
     parameter, the best configuration with that value (the other parameters
     at their best), so a flat line means the parameter does not matter.
     """
-    plt = _pyplot()
+    plt = pyplot()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     key = f"mean_{metric}"

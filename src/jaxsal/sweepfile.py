@@ -4,7 +4,7 @@ A sweep file is TOML (read with the standard library's :mod:`tomllib`) with two
 optional tables::
 
     [sweep]
-    mode = "full"          # tracker mode: one of jaxsal.config.TRACKER_MODES (default "full")
+    mode = "full"          # tracker mode: one of jaxsal.presets.PRESETS (default "full")
     particles = 256        # N, an integer >= 1 (default 256)
     tracker_seed = 0       # PRNG seed of the tracker, the same key for every configuration (default 0)
     batch = 64             # configurations per compiled call, an integer >= 1 (default 64)
@@ -13,7 +13,7 @@ optional tables::
 
     [params]               # any TrackerParams field, in any order
     lam = [10.0, 17.5, 25.0]                      # a list: one axis of the grid
-    gamma = { min = 0.0, max = 4.0, num = 5 }     # a range
+    svm_weight = { min = 0.0, max = 4.0, num = 5 }  # a range
     sigma_pos = 0.2                               # a number: fixed
 
 A ``[params]`` value is one of
@@ -28,7 +28,7 @@ A ``[params]`` value is one of
   ``log = true``) and needs no ``num``.
 
 Integers are numbers (``lam = 17`` is 17.0); booleans and strings are not.
-Fields the file does not name keep the :class:`~jaxsal.config.TrackerParams`
+Fields the file does not name keep the :class:`~jaxsal.params.TrackerParams`
 default, and a configuration (:func:`configurations`) holds only the fields
 the file names. The grid is the Cartesian product of the lists and ranges,
 fields in file order, the last field varying fastest; a file that sweeps
@@ -36,21 +36,21 @@ nothing gives one configuration.
 
 Every mistake in the file (TOML syntax, an unknown table or key, a wrong type,
 an empty or nested list, a bad range) raises :class:`SweepFileError` with one
-line naming the file and the key, e.g. ``sweep.toml: [params] gamma: min (4)
+line naming the file and the key, e.g. ``sweep.toml: [params] svm_weight: min (4)
 is above max (1)``; an unknown name gets the nearest valid one ("did you mean
 'lam_ring'?"). A *value* outside a field's range, NaN or infinite
 (TOML has ``nan`` and ``inf``) is not a file error: it makes a bad
 configuration, which :func:`split_valid` reports (by
-:func:`jaxsal.config.param_problems`) so the runner can skip it by name.
+:func:`jaxsal.params.param_problems`) so the runner can skip it by name.
 
 Example:
     >>> spec = parse_sweep('''
     ... [params]
     ... lam = [10, 20]
-    ... gamma = { min = 0.0, max = 4.0, num = 3 }
+    ... svm_weight = { min = 0.0, max = 4.0, num = 3 }
     ... ''', "sweep.toml")
     >>> [describe(c) for c in configurations(spec)]
-    ['lam=10 gamma=0', 'lam=10 gamma=2', 'lam=10 gamma=4', 'lam=20 gamma=0', 'lam=20 gamma=2', 'lam=20 gamma=4']
+    ['lam=10 svm_weight=0', 'lam=10 svm_weight=2', 'lam=10 svm_weight=4', 'lam=20 svm_weight=0', 'lam=20 svm_weight=2', 'lam=20 svm_weight=4']
     >>> parse_sweep("[params]\\nlamda = 1", "sweep.toml")
     Traceback (most recent call last):
     ...
@@ -71,8 +71,9 @@ from typing import Any
 
 import numpy as np
 
-from jaxsal.config import TRACKER_MODES, TrackerParams, param_problems
-from jaxsal.datasets import DataError
+from jaxsal.io import DataError
+from jaxsal.params import TrackerParams, param_problems
+from jaxsal.presets import PRESETS
 
 __all__ = [
     "MAX_CONFIGURATIONS",
@@ -143,7 +144,7 @@ class SweepSpec:
 
     Attributes:
       path: The file (or the ``source`` given to :func:`parse_sweep`).
-      mode: Tracker mode, a key of :data:`jaxsal.config.TRACKER_MODES`.
+      mode: Tracker mode, a key of :data:`jaxsal.presets.PRESETS`.
       particles: ``N``.
       tracker_seed: PRNG seed of the tracker (the same for every configuration).
       batch: Configurations per compiled call.
@@ -242,10 +243,10 @@ class _Parser:
         for key, v in t.items():
             where = f"[sweep] {_key(key)}"
             if key == "mode":
-                if not isinstance(v, str) or v not in TRACKER_MODES:
+                if not isinstance(v, str) or v not in PRESETS:
                     got = repr(v) if isinstance(v, str) else _kind(v)
-                    raise self.fail(where, f"must be one of {', '.join(TRACKER_MODES)}, got {got}"
-                                    + (_suggest(v, tuple(TRACKER_MODES)) if isinstance(v, str) else ""))
+                    raise self.fail(where, f"must be one of {', '.join(PRESETS)}, got {got}"
+                                    + (_suggest(v, tuple(PRESETS)) if isinstance(v, str) else ""))
                 out[key] = v
             elif key in ("particles", "batch"):
                 out[key] = self.integer(where, v, 1)
@@ -454,10 +455,10 @@ def _fmt(v: Any) -> str:
 
 
 def describe(config: Mapping[str, Any]) -> str:
-    """A short label of a configuration: ``"lam=17.5 gamma=2"`` (``"defaults"`` when empty).
+    """A short label of a configuration: ``"lam=17.5 svm_weight=2"`` (``"defaults"`` when empty).
 
-    >>> describe({"lam": 17.5, "gamma": 2.0, "sigma_pos": float("nan")})
-    'lam=17.5 gamma=2 sigma_pos=nan'
+    >>> describe({"lam": 17.5, "svm_weight": 2.0, "sigma_pos": float("nan")})
+    'lam=17.5 svm_weight=2 sigma_pos=nan'
     """
     return " ".join(f"{k}={_fmt(v)}" for k, v in config.items()) or "defaults"
 
@@ -465,7 +466,7 @@ def describe(config: Mapping[str, Any]) -> str:
 def split_valid(
     configs: Sequence[Mapping[str, float]],
 ) -> tuple[list[tuple[int, dict[str, float]]], list[tuple[int, dict[str, float], str]]]:
-    """Split configurations into valid and bad ones (by :func:`jaxsal.config.param_problems`).
+    """Split configurations into valid and bad ones (by :func:`jaxsal.params.param_problems`).
 
     Each configuration is checked as ``TrackerParams(**defaults, **config)``.
 

@@ -1,312 +1,84 @@
-"""The saliency + colour particle-filter tracker (paper §3, eqs. 2 and 10) as pure JAX.
+"""Checked convenience wrappers over the kernel: ``init``, ``step``, ``track``, ``track_batch``.
 
-A tracker is a pair of pure functions over NamedTuple states:
+The traced kernel (:func:`jaxsal.kernel.build`) checks nothing; these
+wrappers check frames, boxes and parameters on the host (ordinary Python
+errors naming the problem, as ``jax.image`` does), compile one program per
+``(config, frame size)`` and run it.
 
-* ``init(key, config, params, frame, box) -> TrackerState``
-* ``step(key, config, params, state, frame, features=None) -> (TrackerState, Info)``
+* ``init(key, config, params, frame, box, *, next_frame=None) -> TrackerState``
+* ``step(key, config, params, state, frame) -> (TrackerState, Info)``
+* ``track(key, config, params, frames, box) -> (TrackerState, Info)``: ``init``
+  on frame 0, then ``config.chunk`` frames per compiled call (features of the
+  chunk computed at once, ``step`` under ``lax.scan``). ``frames`` is a
+  ``(T, H, W, 3)`` array or any iterable of frames or chunks (see
+  :func:`track_chunks`); ``box`` is one OTB box ``(4,)`` or ``(K, 4)`` boxes
+  of ``K`` targets in the same video, tracked in one compiled call with the
+  frame features computed once for all of them.
+* ``track_batch``: ``track`` for ``P`` parameter settings at once (vmapped).
+* ``track_chunks``: the same as a generator of per-chunk results, so footage
+  of any length is tracked in bounded memory.
 
-and ``track(key, config, params, frames, box)`` runs ``step`` with
-``lax.scan`` over the frames, computing the frame-only features (the HSI bin
-map, the colour / intensity / motion saliency maps) for chunks of frames at
-once with ``vmap`` so memory stays bounded on long sequences.
+Randomness: frame ``t`` uses ``jax.random.fold_in(key, t)`` (``t = 0`` is
+``init``), so the boxes do not depend on the chunking or on how the frames
+arrive; target ``k`` of a ``(K, 4)`` box uses ``fold_in(key, k)`` as its key.
 
-* :class:`TrackerConfig` holds every shape-setting value and is static
-  (hashable; a new config compiles anew).
-* :class:`TrackerParams` holds every float knob as a pytree leaf, so a batch
-  of parameters (leading axis ``P``) vmaps through :func:`track` without
-  recompiling (see :func:`track_batch`). The modes of the paper's Fig. 5
-  and beyond (``color``, ``saliency``, ``fused``, ``asvm``, ``full``) are
-  configs from :func:`jaxsal.config.config_for`.
-
-Boxes: ``init``/``track`` take and :class:`Info` returns OTB boxes
-``(x, y, w, h)`` with 1-based pixel coordinates, as benchmark files hold them.
-Inside, a box is ``(cx, cy, w, h)`` in 0-based continuous coordinates:
-``cx = x - 1 + w / 2``.
-
-Per frame (``step``), in the paper's §3 numbering:
-
-(2) eq. 2 dynamics on ``(cx, cy, log w, log h)`` (:func:`jaxsal.particle.propagate`),
-    centres clipped into the frame, sides to ``[4 px, 1.5 x frame]``;
-(3), (5) every particle's box is scored by :func:`jaxsal.appearance.score_boxes`:
-    colour histograms (eq. 5) on the bin map, saliency histograms ``H_s`` on the
-    fused map (eq. 9), Bhattacharyya distances to the target models, eq. 10 with
-    ``alpha_t = mean(rho_c) / (mean(rho_c) + mean(rho_s))`` (``mode="fused"``;
-    0 for ``"color"``, 1 for ``"saliency"``), a background-ring factor
-    ``exp(-lam_ring BC(ring, q_c))`` (not in the paper: a box that is too small
-    has target colours around it; ``lam_ring = 0`` turns it off) and, with an
-    ASVM (``svm_budget > 0``), ``gamma`` times its decision value; the scores
-    are added to the log-weights and normalised with logsumexp;
-(4) with ``redetect > 0`` and the last confidence below ``redetect_below``, boxes
-    on the strongest saliency peaks (:mod:`jaxsal.redetect`) are scored the same
-    way and replace the weakest particles when they score higher than those and
-    beat the best particle by ``redetect_margin`` (verification);
-    the estimate is the weighted mean of the particle states (position
-    arithmetically, width and height geometrically, i.e. in log space);
-    the target models are blended towards the estimate's histograms with rate
-    ``update_rate`` only when the estimate matches well
-    (``rho_c <= update_max_rho`` and not lost), so an occluder does not overwrite them;
-(6) the ASVM learns from 2 positive and 10 negative boxes around the estimate
-    when the confidence is at least ``learn_min_conf`` (Algorithm 2: add,
-    warm-started SMO updates, r counters and the l-round decrement);
-(7) systematic resampling when ``ESS < resample_ess * N`` keeps the
-    high-weight particles.
-
-``confidence`` is eq. 10's likelihood at the estimate,
-``(1 - alpha) exp(-lam rho_c^2) + alpha exp(-lam_s rho_s^2)`` in ``[0, 1]``;
-with an ASVM it is the geometric mean of that and ``sigmoid(2 f(x_est))``.
-``lost`` is ``confidence < lost_below``. How they relate to IoU on the real
-targets is in ``experiments/results/ablation.md``.
+Boxes: OTB ``(x, y, w, h)`` with 1-based pixel coordinates in and out
+(:mod:`jaxsal.boxes`).
 """
 
 from __future__ import annotations
 
 import functools
-import time
+from collections.abc import Iterable, Iterator
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 from jax.typing import ArrayLike
 
-from jaxsal import appearance, particle, redetect, svm
-from jaxsal.config import (
-    MODES,
-    SVM_NEGATIVES,
-    SVM_POSITIVES,
-    Features,
-    Info,
-    TrackerConfig,
-    TrackerParams,
-    TrackerState,
-    cxcywh_to_xywh,
-    xywh_to_cxcywh,
-)
-from jaxsal.color import hsi_bin_indices, rgb_to_hsi
-from jaxsal.saliency import downsample, saliency_components, working_factor
+from jaxsal import kernel
+from jaxsal.config import TrackerConfig
+from jaxsal.frames import as_chunks
+from jaxsal.params import TrackerParams, check_params
+from jaxsal.state import Info, TrackerState
 
 __all__ = [
-    "MODES",
-    "TrackerConfig",
-    "TrackerParams",
-    "TrackerState",
-    "Features",
-    "Info",
-    "frame_features",
+    "check_frames",
+    "check_box",
+    "frame_keys",
+    "target_keys",
     "init",
     "step",
     "track",
     "track_batch",
-    "check_box",
-    "xywh_to_cxcywh",
-    "cxcywh_to_xywh",
+    "track_chunks",
+    "Segment",
 ]
 
-# --------------------------------------------------------------------------- features
+
+# --------------------------------------------------------------------------- checks
 
 
-def _bin_map(config: TrackerConfig, frame: jax.Array) -> jax.Array:
-    k = appearance.color_factor(config, frame.shape[0], frame.shape[1])
-    rgb = downsample(frame, k) if k > 1 else frame
-    return hsi_bin_indices(rgb_to_hsi(rgb), config.color_bins)
-
-
-def _features_batch(config: TrackerConfig, pft_sigma, frames, prev_intensity) -> Features:
-    """Traceable: features of ``(T, H, W, 3)`` frames, motion chained from ``prev_intensity``."""
-    bins = jax.vmap(functools.partial(_bin_map, config))(frames)
-    comps, inten = saliency_components(frames, prev_intensity, pft_sigma, config.long_side)
-    return Features(bins, comps, inten)
-
-
-def frame_features(config: TrackerConfig, params: TrackerParams, frame: ArrayLike, prev_intensity: ArrayLike | None = None) -> Features:
-    """Features of one ``(H, W, 3)`` RGB frame (``prev_intensity=None``: no motion)."""
-    frame = jnp.asarray(frame)
-    _check_frames(frame[None])
-    feats = _features_batch(config, jnp.asarray(params.pft_sigma, jnp.float32), frame[None], prev_intensity)
-    return jax.tree_util.tree_map(lambda a: a[0], feats)
-
-
-# --------------------------------------------------------------------------- core
-
-
-def _normalised(h: jax.Array, fallback: jax.Array) -> jax.Array:
-    tot = jnp.sum(h)
-    return jnp.where(tot > 0, h / jnp.where(tot > 0, tot, 1.0), fallback)
-
-
-def _svm_boxes(box: jax.Array, neg_distance: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """The frame's ASVM training boxes around ``box``: ``(n, 4)`` and labels ``(n,)`` (±1)."""
-    rel = jnp.asarray(SVM_POSITIVES + SVM_NEGATIVES, jnp.float32)
-    npos = len(SVM_POSITIVES)
-    shift = jnp.where(jnp.arange(rel.shape[0]) >= npos, neg_distance, 1.0)[:, None] * rel[:, :2]
-    centres = box[None, :2] + shift * box[None, 2:]
-    sizes = box[None, 2:] * rel[:, 2:3]
-    labels = jnp.where(jnp.arange(rel.shape[0]) < npos, 1.0, -1.0)
-    return jnp.concatenate([centres, sizes], axis=-1), labels
-
-
-def _learn(config, params, maps, svm_state, box, learn, n_iter):
-    """§3 (6): add this frame's samples around ``box`` (if ``learn``), retrain, Step 3 bookkeeping."""
-    sp = appearance.svm_params(params)
-    boxes, labels = _svm_boxes(box, params.neg_distance)
-    hc, hs = appearance.histograms(config, maps, boxes)
-    inside = jnp.sum(hc, axis=-1) > 0  # samples wholly outside the frame teach nothing
-    mask = inside & learn
-    new = svm.add_samples(svm_state, appearance.features(hc, hs, params.svm_saliency_weight), labels, sp, kernel="rbf", mask=mask)
-    new = svm.fit_steps(new, sp, kernel="rbf", n_iter=n_iter)
-    new = svm.prune(new, sp)
-    # Nothing learned this frame: keep the buffer as it was (Step 3 counts rounds of training).
-    return jax.tree_util.tree_map(lambda a, b: jnp.where(jnp.any(mask), a, b), new, svm_state)
-
-
-def _init_core(key, config: TrackerConfig, params: TrackerParams, feats: Features, box_cxcywh, frame_hw) -> TrackerState:
-    maps = appearance.frame_maps(config, params, feats, frame_hw)
-    hc, hs = appearance.histograms(config, maps, box_cxcywh[None])
-    x0 = jnp.broadcast_to(particle.states_from_boxes(box_cxcywh), (config.n_particles, 4))
-    x = particle.propagate(
-        key, x0, x0,
-        sigma_pos=params.sigma_pos * params.init_spread,
-        sigma_scale=params.sigma_scale * params.init_spread,
-        sigma_aspect=params.sigma_aspect * params.init_spread,
-        velocity=0.0,
-    )
-    x = particle.clip_states(x, *frame_hw)
-    n = config.n_particles
-    svm_state = None
-    if config.svm_budget:
-        svm_state = svm.init(config.svm_budget, config.feature_dim)
-        svm_state = _learn(config, params, maps, svm_state, box_cxcywh, jnp.bool_(True), 4 * config.svm_iters)
-    return TrackerState(
-        particles=x,
-        prev_particles=x,
-        log_weights=jnp.full((n,), -jnp.log(jnp.float32(n))),
-        color_model=hc[0],
-        saliency_model=hs[0],
-        box=box_cxcywh.astype(jnp.float32),
-        prev_intensity=feats.intensity,
-        confidence=jnp.float32(1.0),
-        svm=svm_state,
-        t=jnp.zeros((), jnp.int32),
-    )
-
-
-def _confidence(params: TrackerParams, est: appearance.Scores, alpha, with_svm: bool) -> jax.Array:
-    """Confidence in [0, 1]: eq. 10's likelihood at the estimate, and with the ASVM the
-    geometric mean of that and the ASVM's ``sigmoid(2 f(x_est))``."""
-    like = jnp.exp(particle.likelihood(est.rho_color, est.rho_saliency, alpha, params.lam, params.lam_saliency))
-    if not with_svm:
-        return like
-    return jnp.sqrt(like * jax.nn.sigmoid(2.0 * est.svm_score))
-
-
-def _step_core(key, config: TrackerConfig, params: TrackerParams, state: TrackerState, feats: Features, frame_hw):
-    k_dyn, k_res = jax.random.split(key)
-    height, width = frame_hw
-    maps = appearance.frame_maps(config, params, feats, frame_hw)
-
-    # (2) eq. 2 dynamics
-    x = particle.propagate(
-        k_dyn, state.particles, state.prev_particles,
-        sigma_pos=params.sigma_pos, sigma_scale=params.sigma_scale,
-        sigma_aspect=params.sigma_aspect, velocity=params.velocity,
-    )
-    x = particle.clip_states(x, height, width)
-    x_prev = state.particles
-
-    # (3), (5) eq. 10 (+ ring, + ASVM) weights of the particles
-    sc, alpha = appearance.score_boxes(config, params, maps, particle.boxes_from_states(x), state.color_model, state.saliency_model, state.svm)
-    log_w = state.log_weights + sc.loglik
-    injected = jnp.zeros((config.n_particles,), bool)
-
-    # (4) salient regions replace the weakest particles
-    if config.redetect:
-        cand, valid = redetect.candidate_boxes(maps.saliency, config.redetect, maps.saliency_factor, state.box[2:])
-        cs, _ = appearance.score_boxes(config, params, maps, cand, state.color_model, state.saliency_model, state.svm, alpha)
-        prior = jax.nn.logsumexp(state.log_weights) - jnp.log(jnp.float32(config.n_particles))
-        cand_ll = prior + cs.loglik
-        verified = cand_ll > jnp.max(log_w) + params.redetect_margin  # beats the best particle by the margin
-        cand_lw = jnp.where(valid & verified & (state.confidence < params.redetect_below), cand_ll, -jnp.inf)
-        _, weakest = lax.top_k(-log_w, config.redetect)
-        take = cand_lw > log_w[weakest]
-        slots = jnp.where(take, weakest, config.n_particles)  # out of range: dropped
-        cstates = particle.clip_states(particle.states_from_boxes(cand), height, width)
-        x = x.at[slots].set(cstates, mode="drop")
-        x_prev = x_prev.at[slots].set(cstates, mode="drop")  # a jump has no velocity
-        log_w = log_w.at[slots].set(cand_lw, mode="drop")
-        injected = injected.at[slots].set(True, mode="drop")
-
-    log_w = particle.normalise(log_w)
-    est = particle.estimate(x, log_w)
-    redetected = jnp.sum(jnp.where(injected, jnp.exp(log_w), 0.0)) > 0.5
-
-    # Models and confidence at the estimate.
-    es, _ = appearance.score_boxes(config, params, maps, est[None], state.color_model, state.saliency_model, state.svm, alpha)
-    es = jax.tree_util.tree_map(lambda a: a[0], es)
-    confidence = _confidence(params, es, alpha, state.svm is not None)
-    good = (es.rho_color <= params.update_max_rho) & (confidence >= params.lost_below)
-    rate = jnp.where(good, jnp.clip(params.update_rate, 0.0, 1.0), 0.0)
-    cmodel = _normalised((1.0 - rate) * state.color_model + rate * es.hist_color, state.color_model)
-    smodel = _normalised((1.0 - rate) * state.saliency_model + rate * es.hist_saliency, state.saliency_model)
-
-    # (6) the ASVM learns from this frame when it is confident
-    svm_state, learned = state.svm, jnp.bool_(False)
-    if state.svm is not None:
-        learned = confidence >= params.learn_min_conf
-        svm_state = _learn(config, params, maps, state.svm, est, learned, config.svm_iters)
-
-    # (7) keep high-weight particles: systematic resampling when the ESS is low
-    n_eff = particle.ess(log_w)
-    do_res = n_eff < params.resample_ess * config.n_particles
-    idx = particle.systematic_resample(k_res, log_w)
-    x_new = jnp.where(do_res, x[idx], x)
-    prev_new = jnp.where(do_res, x_prev[idx], x_prev)
-    uniform = jnp.full_like(log_w, -jnp.log(jnp.float32(config.n_particles)))
-    log_w_new = jnp.where(do_res, uniform, log_w)
-
-    new_state = TrackerState(
-        particles=x_new,
-        prev_particles=prev_new,
-        log_weights=log_w_new,
-        color_model=cmodel,
-        saliency_model=smodel,
-        box=est,
-        prev_intensity=feats.intensity,
-        confidence=confidence,
-        svm=svm_state,
-        t=state.t + 1,
-    )
-    info = Info(
-        box=cxcywh_to_xywh(est),
-        confidence=confidence,
-        lost=confidence < params.lost_below,
-        ess=n_eff,
-        alpha=jnp.asarray(alpha, jnp.float32),
-        rho_color=es.rho_color,
-        rho_saliency=es.rho_saliency,
-        updated=good,
-        svm_score=es.svm_score,
-        learned=learned,
-        redetected=redetected,
-    )
-    if config.record_particles:  # the cloud whose weighted mean is ``est``: before resampling
-        info = info._replace(particles=particle.boxes_from_states(x), particle_weights=jnp.exp(log_w))
-    return new_state, info
-
-
-# --------------------------------------------------------------------------- validation
-
-
-def _check_frames(frames: jax.Array) -> None:
-    if frames.ndim != 4 or frames.shape[-1] != 3:
-        raise ValueError(f"frames must have shape (T, H, W, 3) (RGB), got {tuple(frames.shape)}")
-    if frames.dtype != jnp.uint8 and not jnp.issubdtype(frames.dtype, jnp.floating):
-        raise TypeError(f"frames must be uint8 or float in [0, 1], got {frames.dtype}")
-    if frames.shape[0] < 1 or frames.shape[1] < 1 or frames.shape[2] < 1:
-        raise ValueError(f"frames must be non-empty, got shape {tuple(frames.shape)}")
+def check_frames(frames, *, single: bool = False) -> None:
+    """Raise ``ValueError`` / ``TypeError`` unless ``frames`` is ``(T, H, W, 3)``
+    (``single``: ``(H, W, 3)``), non-empty, ``uint8`` or float."""
+    shape = tuple(np.shape(frames))
+    want = "(H, W, 3)" if single else "(T, H, W, 3)"
+    if len(shape) != (3 if single else 4) or shape[-1] != 3:
+        raise ValueError(f"frames must have shape {want} (RGB), got {shape}")
+    if min(shape) < 1:
+        raise ValueError(f"frames must be non-empty, got shape {shape}")
+    dtype = np.dtype(getattr(frames, "dtype", np.asarray(frames).dtype))
+    if dtype != np.uint8 and not np.issubdtype(dtype, np.floating):
+        raise TypeError(f"frames must be uint8 or float in [0, 1], got {dtype}")
 
 
 def check_box(box, height: int, width: int) -> np.ndarray:
     """Validate an OTB ``(x, y, w, h)`` start box for a ``height x width`` frame.
+
+    Returns:
+      The box as a ``(4,)`` float64 array.
 
     Raises:
       ValueError: naming what is wrong (shape, non-finite, zero or negative
@@ -325,29 +97,82 @@ def check_box(box, height: int, width: int) -> np.ndarray:
     return b
 
 
-def _check_params(params: TrackerParams) -> TrackerParams:
-    if not isinstance(params, TrackerParams):
-        raise TypeError(f"params must be a TrackerParams, got {type(params).__name__}")
-    for name, v in zip(TrackerParams._fields, params):
-        a = np.asarray(v)
-        if not np.issubdtype(a.dtype, np.number) or np.issubdtype(a.dtype, np.complexfloating):
-            raise TypeError(f"TrackerParams.{name} must be a real number, got {a.dtype}")
-        if np.any(np.isnan(a)):
-            raise ValueError(f"TrackerParams.{name} is NaN")
-    return params.as_arrays()
+def _check_boxes(box, height: int, width: int) -> tuple[np.ndarray, bool]:
+    """``(4,)`` or ``(K, 4)`` start boxes -> ``((K, 4) or (4,), multi)``."""
+    b = np.asarray(box, np.float64)
+    if b.ndim == 2 and b.shape[1] == 4 and b.shape[0] >= 1:
+        for k, row in enumerate(b):
+            try:
+                check_box(row, height, width)
+            except ValueError as exc:
+                raise ValueError(f"target {k}: {exc}") from None
+        return b, True
+    return check_box(b, height, width), False
 
 
-# --------------------------------------------------------------------------- public API
+def frame_keys(key: jax.Array, start, n: int) -> jax.Array:
+    """Keys of frames ``start .. start + n - 1``: ``fold_in(key, t)`` (independent of
+    chunking). Traceable (``start`` may be a traced integer; ``n`` is static)."""
+    return jax.vmap(lambda t: jax.random.fold_in(key, t))(start + jnp.arange(n, dtype=jnp.uint32))
+
+
+def target_keys(key: jax.Array, n_targets: int) -> jax.Array:
+    """Keys of ``n_targets`` targets tracked together: ``fold_in(key, k)``."""
+    return frame_keys(key, 0, n_targets)
+
+
+# --------------------------------------------------------------------------- compiled programs
+# One program per (config, frame size, batching); ``batch`` is None (one
+# target, one setting), "params" (P settings; features per setting, as they
+# depend on pft_sigma) or "targets" (K targets; features once for all).
+
+
+@functools.partial(jax.jit, static_argnames=("config", "frame_hw", "batch"))
+def _init_program(config, frame_hw, batch, key, params, frame, box, next_frame):
+    k = kernel.build(config, frame_hw)
+
+    def one(kk, p, b):
+        prev = None if next_frame is None else k.intensity(next_frame)
+        feats = jax.tree_util.tree_map(lambda a: a[0], k.features(p, frame[None], prev))
+        state = k.init(kk, p, feats, b)
+        return state, jax.tree_util.tree_map(lambda a: a[None], kernel.initial_info(config, state))
+
+    if batch == "params":
+        return jax.vmap(lambda p: one(key, p, box))(params)
+    if batch == "targets":
+        return jax.vmap(lambda kk, b: one(kk, params, b))(key, box)
+    return one(key, params, box)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "frame_hw", "batch"))
+def _chunk_program(config, frame_hw, batch, key, start, params, state, frames, valid):
+    """Features of a chunk of ``config.chunk`` frames (``start``: the first one's index) and
+    ``step`` over them; the frames' keys are derived here, so no per-chunk host op compiles."""
+    k = kernel.build(config, frame_hw)
+    n = frames.shape[0]
+    if batch == "targets":
+        keys = jax.vmap(lambda kk: frame_keys(kk, start, n))(key)
+    else:
+        keys = frame_keys(key, start, n)
+    if batch == "params":
+        def one(p, s):
+            return k.scan(keys, p, s, k.features(p, frames, s.prev_intensity), valid)
+
+        return jax.vmap(one)(params, state)
+    if batch == "targets":  # the frame features once for every target
+        feats = k.features(params, frames, state.prev_intensity[0])
+        return jax.vmap(lambda kk, s: k.scan(kk, params, s, feats, valid))(keys, state)
+    return k.scan(keys, params, state, k.features(params, frames, state.prev_intensity), valid)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "frame_hw"))
-def _init_jit(key, config, params, frame, box, frame_hw, next_frame=None):
-    prev = None
-    if next_frame is not None:  # |I_1 - I_0| is frame 0's motion as much as frame 1's
-        k = working_factor(frame_hw[0], frame_hw[1], config.long_side)
-        prev = jnp.mean(downsample(next_frame, k), axis=-1)
-    feats = jax.tree_util.tree_map(lambda a: a[0], _features_batch(config, params.pft_sigma, frame[None], prev))
-    return _init_core(key, config, params, feats, box, frame_hw)
+def _step_program(config, frame_hw, key, params, state, frame):
+    k = kernel.build(config, frame_hw)
+    feats = jax.tree_util.tree_map(lambda a: a[0], k.features(params, frame[None], state.prev_intensity))
+    return k.step(key, params, state, feats)
+
+
+# --------------------------------------------------------------------------- frame by frame
 
 
 def init(
@@ -363,8 +188,8 @@ def init(
 
     Args:
       key: PRNG key (required).
-      config: static :class:`TrackerConfig`.
-      params: :class:`TrackerParams` (scalars).
+      config: static :class:`~jaxsal.config.TrackerConfig`.
+      params: :class:`~jaxsal.params.TrackerParams` (scalars).
       frame: ``(H, W, 3)`` RGB frame, ``uint8`` or float in ``[0, 1]``.
       box: OTB ``(x, y, w, h)``, 1-based, with positive size and overlapping the frame.
       next_frame: the following frame, if known: eq. 6's motion of the first
@@ -373,238 +198,225 @@ def init(
         term and the saliency model starts biased). :func:`track` passes it.
 
     Returns:
-      :class:`TrackerState`.
+      :class:`~jaxsal.state.TrackerState`.
 
     Example:
       >>> import jax
-      >>> from jaxsal.synthetic import synthetic_clip
-      >>> from jaxsal.tracker import TrackerConfig, TrackerParams, init, step
-      >>> clip = synthetic_clip(n_frames=3, height=64, width=80)
-      >>> cfg, prm = TrackerConfig(n_particles=32), TrackerParams()
+      >>> from jaxsal import presets, synthetic
+      >>> from jaxsal.tracker import init, step
+      >>> clip = synthetic.synthetic_clip(n_frames=3, height=64, width=80)
+      >>> cfg, prm = presets.preset("fused", n_particles=32)
       >>> state = init(jax.random.key(0), cfg, prm, clip.frames[0], clip.boxes[0], next_frame=clip.frames[1])
       >>> state, info = step(jax.random.key(1), cfg, prm, state, clip.frames[1])
       >>> info.box.shape
       (4,)
     """
+    check_frames(frame, single=True)
     frame = jnp.asarray(frame)
-    _check_frames(frame[None])
     height, width = frame.shape[:2]
     if next_frame is not None:
+        check_frames(next_frame, single=True)
         next_frame = jnp.asarray(next_frame)
         if next_frame.shape != frame.shape:
             raise ValueError(f"next_frame shape {tuple(next_frame.shape)} differs from frame shape {tuple(frame.shape)}")
     b = check_box(box, height, width)
-    return _init_jit(key, config, _check_params(params), frame, xywh_to_cxcywh(b), (height, width), next_frame)
+    state, _ = _init_program(config, (height, width), None, key, check_params(params), frame, jnp.asarray(b, jnp.float32), next_frame)
+    return state
 
 
-@functools.partial(jax.jit, static_argnames=("config",))
-def _step_frame_jit(key, config, params, state, frame):
-    feats = jax.tree_util.tree_map(lambda a: a[0], _features_batch(config, params.pft_sigma, frame[None], state.prev_intensity))
-    return _step_core(key, config, params, state, feats, frame.shape[:2])
+def step(key: jax.Array, config: TrackerConfig, params: TrackerParams, state: TrackerState, frame: ArrayLike) -> tuple[TrackerState, Info]:
+    """Track one ``(H, W, 3)`` frame (§3 (2)-(7)); pure.
 
-
-@functools.partial(jax.jit, static_argnames=("config", "frame_hw"))
-def _step_feats_jit(key, config, params, state, feats, frame_hw):
-    return _step_core(key, config, params, state, feats, frame_hw)
-
-
-def step(
-    key: jax.Array,
-    config: TrackerConfig,
-    params: TrackerParams,
-    state: TrackerState,
-    frame: ArrayLike | None,
-    features: Features | None = None,
-    *,
-    frame_hw: tuple[int, int] | None = None,
-) -> tuple[TrackerState, Info]:
-    """Track one frame (§3 (2)-(7)); pure.
+    For precomputed features or inside your own ``jit``/``scan``, use the
+    kernel's ``step`` (:func:`jaxsal.kernel.build`) instead.
 
     Args:
       key: PRNG key.
       config, params, state: as from :func:`init`.
-      frame: ``(H, W, 3)`` RGB frame; may be ``None`` when ``features`` are given
-        (then ``frame_hw`` is required).
-      features: precomputed :class:`Features` of this frame (from
-        :func:`frame_features` with ``state.prev_intensity``), or ``None``.
+      frame: ``(H, W, 3)`` RGB frame of the size ``init`` saw.
 
     Returns:
       ``(state, info)``.
     """
-    params = _check_params(params)
-    if features is None:
-        if frame is None:
-            raise ValueError("step needs a frame or its features")
-        frame = jnp.asarray(frame)
-        _check_frames(frame[None])
-        return _step_frame_jit(key, config, params, state, frame)
-    if frame_hw is None:
-        if frame is None:
-            raise ValueError("step with features and no frame needs frame_hw=(H, W)")
-        frame_hw = tuple(np.shape(frame)[:2])
-    return _step_feats_jit(key, config, params, state, features, tuple(int(v) for v in frame_hw))
+    check_frames(frame, single=True)
+    frame = jnp.asarray(frame)
+    return _step_program(config, tuple(frame.shape[:2]), key, check_params(params), state, frame)
 
 
-def _chunk_body(config: TrackerConfig, frame_hw, params, state, frames, keys, valid):
-    feats = _features_batch(config, params.pft_sigma, frames, state.prev_intensity)
-
-    def body(s, inp):
-        k, f, ok = inp
-        s2, info = _step_core(k, config, params, s, f, frame_hw)
-        s2 = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), s2, s)
-        return s2, info
-
-    return lax.scan(body, state, (keys, feats, valid))
+# --------------------------------------------------------------------------- whole sequences
 
 
-@functools.partial(jax.jit, static_argnames=("config", "frame_hw"))
-def _chunk_jit(config, frame_hw, params, state, frames, keys, valid):
-    return _chunk_body(config, frame_hw, params, state, frames, keys, valid)
+class Segment(NamedTuple):
+    """One piece of a :func:`track_chunks` run.
+
+    Attributes:
+      start: index of its first frame.
+      frames: its ``(n, H, W, 3)`` frames (as given).
+      info: :class:`~jaxsal.state.Info` with a frame axis of length ``n``
+        (after a leading ``P`` / ``K`` axis for a batch or several targets).
+    """
+
+    start: int
+    frames: np.ndarray
+    info: Info
 
 
-@functools.partial(jax.jit, static_argnames=("config", "frame_hw"))
-def _chunk_batch_jit(config, frame_hw, params, state, frames, keys, valid):
-    fn = functools.partial(_chunk_body, config, frame_hw)
-    return jax.vmap(fn, in_axes=(0, 0, None, None, None))(params, state, frames, keys, valid)
-
-
-def _pad_chunk(frames: np.ndarray, keys, size: int):
-    """A short last chunk padded to the static ``size`` (its last frame and key
-    repeated), so nothing re-traces; ``valid`` is False on the padded steps,
-    which leave the state alone."""
-    n = frames.shape[0]
-    valid = np.ones((size,), bool)
+def _pad(chunk: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """A short chunk padded to ``size`` (its last frame repeated) and the valid mask."""
+    n = chunk.shape[0]
+    valid = np.arange(size) < n
     if n < size:
-        frames = np.concatenate([frames, np.repeat(frames[-1:], size - n, axis=0)])
-        keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], size - n, axis=0)])
-        valid[n:] = False
-    return frames, keys, valid
+        chunk = np.concatenate([chunk, np.repeat(chunk[-1:], size - n, axis=0)])
+    return chunk, valid
 
 
-def _frame_keys(key: jax.Array, n: int) -> jax.Array:
-    """Key for frame ``t`` (``t = 0`` is init): independent of the chunking."""
-    return jax.random.split(key, n)
+def _host(info: Info, n: int, axis: int) -> Info:
+    """``info`` as NumPy, its frame axis cut to ``n`` (on the host: no per-length compile)."""
+    return jax.tree_util.tree_map(lambda a: np.asarray(a).take(np.arange(n), axis=axis), info)
 
 
-def _run(key, config, params, frames, box, batched: bool, chunk_times: list | None = None):
-    frames_np = frames if isinstance(frames, np.ndarray) else np.asarray(frames)
-    _check_frames(jnp.asarray(frames_np[:1]))
-    if frames_np.dtype != np.uint8 and not np.issubdtype(frames_np.dtype, np.floating):
-        raise TypeError(f"frames must be uint8 or float in [0, 1], got {frames_np.dtype}")
-    t_total, height, width = frames_np.shape[:3]
-    b = check_box(box, height, width)
-    box_c = xywh_to_cxcywh(b)
-    keys = _frame_keys(key, t_total)
-    frame_hw = (height, width)
-    tick = time.perf_counter()
-    first = jnp.asarray(frames_np[0])
-    nxt = jnp.asarray(frames_np[1]) if t_total > 1 else None
-    if batched:
-        state = jax.vmap(lambda p: _init_jit(keys[0], config, p, first, box_c, frame_hw, nxt))(params)
-    else:
-        state = _init_jit(keys[0], config, params, first, box_c, frame_hw, nxt)
-    state0 = state
-    infos = []
+def track_chunks(
+    key: jax.Array,
+    config: TrackerConfig,
+    params: TrackerParams,
+    frames: ArrayLike | Iterable,
+    box: ArrayLike,
+    *,
+    batch: bool = False,
+    final: list | None = None,
+) -> Iterator[Segment]:
+    """Track chunk by chunk, yielding each piece's :class:`Segment` as soon as it is done.
+
+    The first segment is frame 0 (``init``); then each holds up to
+    ``config.chunk`` frames (one compiled call each; a short last chunk is
+    padded so nothing recompiles). Memory does not grow with the length of the
+    footage beyond the results the caller keeps.
+
+    Args:
+      key, config, params, box: as for :func:`track` (``params`` with ``(P,)``
+        leaves when ``batch``).
+      frames: a ``(T, H, W, 3)`` array, an iterable of frames or of chunks
+        ``(n, H, W, 3)`` of any lengths, or a :class:`jaxsal.datasets.Sequence`
+        (decoded in a background thread, :func:`jaxsal.frames.iter_chunks`).
+        A bad frame mid-stream raises after the segments before it were yielded.
+      batch: ``params`` is a batch of ``P`` settings.
+      final: if a list, the final :class:`~jaxsal.state.TrackerState` is appended to it.
+    """
+    params = check_params(params, batched=batch)
+    chunks = as_chunks(frames, config.chunk)
+    head = next(chunks, None)
+    if head is None:
+        raise ValueError("frames must hold at least one frame")
+    height, width = head.shape[1:3]
+    frame_hw = (int(height), int(width))
+    boxes, multi = _check_boxes(box, height, width)
+    if multi and batch:
+        raise ValueError("several targets and a batch of parameters at once are not supported; vmap the kernel yourself")
+    mode = "params" if batch else ("targets" if multi else None)
+    axis = 0 if mode is None else 1
+    upcoming = next(chunks, None) if head.shape[0] == 1 else None  # frame 1 for frame 0's motion
+    nxt = head[1] if head.shape[0] > 1 else (None if upcoming is None else upcoming[0])
+    nxt = None if nxt is None else jnp.asarray(nxt)
+    # frame t's key is fold_in(key_k, t); target k's key_k is fold_in(key, k)
+    base = target_keys(key, boxes.shape[0]) if multi else key
+    k0 = jax.vmap(lambda k: jax.random.fold_in(k, 0))(base) if multi else jax.random.fold_in(key, 0)
+    state, info0 = _init_program(config, frame_hw, mode, k0, params, jnp.asarray(head[0]), jnp.asarray(boxes, jnp.float32), nxt)
+    pending = (0, head[:1], info0, 1)
+
+    def rest():
+        if head.shape[0] > 1:
+            yield 1, head[1:]
+        start = head.shape[0]
+        if upcoming is not None:
+            yield start, upcoming
+            start += upcoming.shape[0]
+        for chunk in chunks:
+            yield start, chunk
+            start += chunk.shape[0]
+
     c = config.chunk
-    for start in range(1, t_total, c):
-        stop = min(start + c, t_total)
-        n = stop - start
-        chunk, ks, valid = _pad_chunk(frames_np[start:stop], keys[start:stop], c)
-        fn = _chunk_batch_jit if batched else _chunk_jit
-        state, info = fn(config, frame_hw, params, state, jnp.asarray(chunk), ks, jnp.asarray(valid))
-        if chunk_times is not None:
-            jax.block_until_ready(info)
-            now = time.perf_counter()
-            chunk_times.append((n + (start == 1), now - tick))  # the first chunk carries init
-            tick = now
-        axis = 1 if batched else 0
-        infos.append(jax.tree_util.tree_map(lambda a: lax.slice_in_dim(a, 0, n, axis=axis), info))
-    lead = (jax.tree_util.tree_leaves(params)[0].shape[0],) if batched else ()
-    info0 = _first_info(box_c, lead, state0 if config.record_particles else None)
-    return state, [info0, *infos]
+    pieces = rest()
+    while True:  # steps follow the source's chunks (the first is one frame short)
+        try:
+            start, chunk = next(pieces)
+        except StopIteration:
+            break
+        except Exception:  # a bad frame mid-stream: what was tracked before it comes out first
+            yield Segment(pending[0], pending[1], _host(pending[2], pending[3], axis))
+            raise
+        padded, valid = _pad(chunk, c)
+        state, info = _chunk_program(config, frame_hw, mode, base, jnp.uint32(start), params, state,
+                                     jnp.asarray(padded), jnp.asarray(valid))
+        # This chunk is queued; hand out the one before it while it runs.
+        yield Segment(pending[0], pending[1], _host(pending[2], pending[3], axis))
+        pending = (start, chunk, info, chunk.shape[0])
+    yield Segment(pending[0], pending[1], _host(pending[2], pending[3], axis))
+    if final is not None:
+        final.append(state)
 
 
-def _first_info(box_c, lead=(), state0: TrackerState | None = None):
-    """Frame 0's :class:`Info` (the given box); with ``state0``, the initial cloud as its particles."""
-    one = lambda v, dt=jnp.float32: jnp.full(lead + (1,), v, dt)  # noqa: E731
-    info = Info(
-        box=jnp.broadcast_to(cxcywh_to_xywh(box_c), lead + (1, 4)),
-        confidence=one(1.0), lost=one(False, bool), ess=one(jnp.nan), alpha=one(jnp.nan),
-        rho_color=one(0.0), rho_saliency=one(0.0), updated=one(False, bool),
-        svm_score=one(0.0), learned=one(False, bool), redetected=one(False, bool),
-    )
-    if state0 is not None:
-        axis = len(lead)  # the frame axis, after a batch axis
-        info = info._replace(
-            particles=jnp.expand_dims(particle.boxes_from_states(state0.particles), axis),
-            particle_weights=jnp.expand_dims(jnp.exp(state0.log_weights), axis),
-        )
-    return info
+def _collect(segments: Iterator[Segment], axis: int) -> Info:
+    infos = [s.info for s in segments]
+    return jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=axis), *infos)
 
 
 def track(
     key: jax.Array,
     config: TrackerConfig,
     params: TrackerParams,
-    frames: ArrayLike,
+    frames: ArrayLike | Iterable,
     box: ArrayLike,
-    *,
-    chunk_times: list | None = None,
 ) -> tuple[TrackerState, Info]:
-    """Track a target through ``T`` frames: ``init`` on frame 0, ``step`` on the rest.
+    """Track a target (or ``K`` targets) through ``T`` frames: ``init`` on frame 0, ``step`` on the rest.
 
-    Frame-only features are computed ``config.chunk`` frames at a time with
-    vmap; ``step`` runs under ``lax.scan``. Shapes are fixed per
-    ``(config, frame size)``: a second call with the same shapes does not
-    recompile, whatever ``T``. The same key gives the same boxes.
+    Frame-only features are computed ``config.chunk`` frames at a time;
+    ``step`` runs under ``lax.scan``. Shapes are fixed per ``(config, frame
+    size)``: a second call with the same shapes does not recompile, whatever
+    ``T``. The same key gives the same boxes, however the frames are chunked.
 
     Args:
       key: PRNG key.
-      config: :class:`TrackerConfig`.
-      params: :class:`TrackerParams` of scalars.
-      frames: ``(T, H, W, 3)`` RGB frames (NumPy or JAX), ``uint8`` or float in ``[0, 1]``.
-      box: OTB ``(x, y, w, h)`` of the target in frame 0.
-      chunk_times: if a list, ``(frames, seconds)`` of each chunk is appended
-        (waiting for each chunk's result; the first includes ``init``).
+      config: :class:`~jaxsal.config.TrackerConfig`.
+      params: :class:`~jaxsal.params.TrackerParams` of scalars.
+      frames: ``(T, H, W, 3)`` RGB frames (NumPy or JAX), ``uint8`` or float in
+        ``[0, 1]``; or an iterable of frames or chunks (a camera, a decoder).
+      box: OTB ``(x, y, w, h)`` of the target in frame 0, or ``(K, 4)`` boxes of
+        ``K`` targets tracked together (one compiled call; features shared).
 
     Returns:
-      ``(final_state, info)`` where every :class:`Info` field has a leading
-      axis ``T``; ``info.box[0]`` is the given box. With
+      ``(final_state, info)``: every :class:`~jaxsal.state.Info` field has a
+      leading axis ``T`` (``(K, T)`` for ``K`` targets, whose state has a
+      leading ``K``); ``info.box[0]`` is the given box. With
       ``config.record_particles``, ``info.particles`` is ``(T, N, 4)`` and
-      ``info.particle_weights`` ``(T, N)`` (frame 0: the initial cloud);
-      otherwise both are ``None``.
+      ``info.particle_weights`` ``(T, N)`` (frame 0: the initial cloud).
 
     Example:
       >>> import jax
-      >>> from jaxsal.synthetic import synthetic_clip
-      >>> from jaxsal.tracker import TrackerConfig, TrackerParams, track
-      >>> clip = synthetic_clip(n_frames=8, height=64, width=80)
-      >>> _, info = track(jax.random.key(0), TrackerConfig(n_particles=32, chunk=4), TrackerParams(), clip.frames, clip.boxes[0])
+      >>> from jaxsal import presets, synthetic
+      >>> from jaxsal.tracker import track
+      >>> clip = synthetic.synthetic_clip(n_frames=8, height=64, width=80)
+      >>> cfg, prm = presets.preset("fused", n_particles=32, chunk=4)
+      >>> _, info = track(jax.random.key(0), cfg, prm, clip.frames, clip.boxes[0])
       >>> info.box.shape
       (8, 4)
     """
-    params = _check_params(params)
-    if any(np.ndim(v) != 0 for v in params):
-        raise ValueError("track takes scalar TrackerParams; use track_batch for a batch")
-    state, infos = _run(key, config, params, frames, box, batched=False, chunk_times=chunk_times)
-    info = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a, axis=0), *infos)
-    return state, info
+    final: list = []
+    multi = np.ndim(box) == 2
+    info = _collect(track_chunks(key, config, params, frames, box, final=final), axis=1 if multi else 0)
+    return final[0], info
 
 
-def track_batch(key: jax.Array, config: TrackerConfig, params: TrackerParams, frames: ArrayLike, box: ArrayLike) -> tuple[TrackerState, Info]:
+def track_batch(key: jax.Array, config: TrackerConfig, params: TrackerParams, frames: ArrayLike | Iterable,
+                box: ArrayLike) -> tuple[TrackerState, Info]:
     """:func:`track` for a batch of ``P`` parameter settings at once (vmapped, one compile).
 
-    Every leaf of ``params`` must be a ``(P,)`` array (use
-    ``jax.tree_util.tree_map`` to broadcast scalars). All settings share the
-    key, so configuration ``p`` gets the boxes ``track`` would give it alone.
+    Every leaf of ``params`` must be a ``(P,)`` array (scalars broadcast). All
+    settings share the key, so setting ``p`` gets the boxes ``track`` would
+    give it alone (up to float round-off).
 
     Returns:
       ``(final_states, info)`` with a leading axis ``P`` (info: ``(P, T, ...)``).
     """
-    params = _check_params(params)
-    sizes = {np.shape(v) for v in params}
-    if len(sizes) != 1 or len(next(iter(sizes))) != 1:
-        raise ValueError(f"track_batch needs every TrackerParams leaf of shape (P,), got shapes {sorted(sizes)}")
-    state, infos = _run(key, config, params, frames, box, batched=True)
-    info = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a, axis=1), *infos)
-    return state, info
+    final: list = []
+    info = _collect(track_chunks(key, config, params, frames, box, batch=True, final=final), axis=1)
+    return final[0], info

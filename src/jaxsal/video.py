@@ -7,21 +7,23 @@ BGR for OpenCV.
 
 from __future__ import annotations
 
+import contextlib
 import os
-import tempfile
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from jaxsal.metrics import _file_mode
+from jaxsal.io import atomic_output
 
-__all__ = ["draw_frame", "write_video"]
+__all__ = ["draw_frame", "video_writer", "write_video"]
 
 _GREEN = (40, 220, 60)
 _RED = (230, 40, 40)
 _GT = (250, 220, 40)
 _PARTICLE = (90, 160, 255)
+_TARGETS = ((255, 140, 0), (200, 60, 255), (0, 200, 200), (255, 255, 255))
 
 
 def _rect(img, box, color, thickness=2):
@@ -44,6 +46,7 @@ def draw_frame(
     particles: np.ndarray | None = None,
     particle_weights: np.ndarray | None = None,
     index: int | None = None,
+    others: Iterable | None = None,
 ) -> np.ndarray:
     """Draw one annotated frame (RGB uint8 in and out).
 
@@ -59,6 +62,8 @@ def draw_frame(
         to 3 pixels with its weight relative to the heaviest, and heavier dots
         are drawn on top.
       index: frame number to print.
+      others: optional further targets' boxes ``(x, y, w, h)`` (or ``(box, lost)``
+        pairs), drawn in their own colours and numbered from 2.
     """
     img = np.ascontiguousarray(frame.copy())
     height, width = img.shape[:2]
@@ -78,6 +83,13 @@ def draw_frame(
         _rect(img, gt, _GT, 1)
     color = _RED if lost else _GREEN
     _rect(img, box, color, 2)
+    for k, other in enumerate(others or (), start=2):
+        obox, olost = other if len(other) == 2 else (other, False)
+        ocol = _RED if olost else _TARGETS[(k - 2) % len(_TARGETS)]
+        _rect(img, obox, ocol, 2)
+        x, y = (float(v) for v in np.asarray(obox, np.float64)[:2])
+        if np.isfinite(x) and np.isfinite(y):
+            cv2.putText(img, str(k), (int(x), max(10, int(y) - 3)), cv2.FONT_HERSHEY_SIMPLEX, 0.4, ocol, 1, cv2.LINE_AA)
     scale = max(0.35, min(height, width) / 600)
     text = []
     if index is not None:
@@ -99,31 +111,42 @@ def draw_frame(
     return img
 
 
-def write_video(path: str | os.PathLike, frames, *, fps: float = 25.0) -> Path:
-    """Write RGB uint8 frames to ``path`` (written to a temporary file, then renamed into place).
+@contextlib.contextmanager
+def video_writer(path: str | os.PathLike, width: int, height: int, *, fps: float = 25.0) -> Iterator[Callable[[np.ndarray], None]]:
+    """A ``write(frame)`` function for RGB uint8 frames of ``width x height``; the file
+    appears at ``path`` (atomically) when the block ends without an exception.
+
+    Frames are written as they come, so a video of any length needs memory for
+    one frame only. ``.avi`` gets MJPG, anything else MPEG-4 ``mp4v``.
 
     Raises:
       OSError: when OpenCV cannot open a writer for the file.
     """
     path = Path(path)
-    frames = list(frames)
-    if not frames:
-        raise ValueError("write_video: no frames")
-    height, width = frames[0].shape[:2]
     fourcc = cv2.VideoWriter_fourcc(*("MJPG" if path.suffix.lower() == ".avi" else "mp4v"))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix or ".mp4", dir=path.parent)
-    os.close(fd)
-    try:
-        writer = cv2.VideoWriter(tmp, fourcc, float(fps), (width, height))
+    with atomic_output(path, suffix=path.suffix or ".mp4") as tmp:
+        writer = cv2.VideoWriter(str(tmp), fourcc, float(fps), (int(width), int(height)))
         if not writer.isOpened():
             raise OSError(f"{path}: OpenCV cannot write this video format")
-        for f in frames:
-            writer.write(np.ascontiguousarray(f[..., ::-1]))
-        writer.release()
-        os.chmod(tmp, _file_mode())  # mkstemp creates 0600
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+        try:
+            yield lambda f: writer.write(np.ascontiguousarray(np.asarray(f)[..., ::-1]))
+        finally:
+            writer.release()
+
+
+def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], *, fps: float = 25.0) -> Path:
+    """Write RGB uint8 frames (any iterable, consumed one at a time) to ``path`` atomically.
+
+    Raises:
+      ValueError: no frames. OSError: when OpenCV cannot open a writer for the file.
+    """
+    it = iter(frames)
+    first = next(it, None)
+    if first is None:
+        raise ValueError("write_video: no frames")
+    height, width = np.shape(first)[:2]
+    with video_writer(path, width, height, fps=fps) as write:
+        write(first)
+        for f in it:
+            write(f)
+    return Path(path)

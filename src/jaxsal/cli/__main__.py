@@ -1,0 +1,7 @@
+"""``python -m jaxsal.cli``."""
+
+import sys
+
+from jaxsal.cli import main
+
+sys.exit(main())
