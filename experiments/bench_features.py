@@ -32,25 +32,25 @@ import os
 # (fastest) setting for the baseline; XLA does not use OpenBLAS.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import datetime  # noqa: E402
-import functools  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import datetime
+import functools
+import json
+import platform
+import sys
+import time
+from pathlib import Path
 
-import cv2  # noqa: E402
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import jaxlib  # noqa: E402
-import numpy as np  # noqa: E402
+import cv2
+import jax
+import jax.numpy as jnp
+import jaxlib
+import numpy as np
 
-from jaxsal import datasets  # noqa: E402
-from jaxsal.color import hsi_bin_indices, rgb_to_hsi  # noqa: E402
-from jaxsal.histogram import bhattacharyya_distance, box_histogram, box_histograms, grid_samples, saliency_bin_indices  # noqa: E402
-from jaxsal.saliency import (  # noqa: E402
+from jaxsal import datasets
+from jaxsal.color import hsi_bin_indices, rgb_to_hsi
+from jaxsal.histogram import bhattacharyya_distance, box_histogram, box_histograms, grid_samples, saliency_bin_indices
+from jaxsal.saliency import (
     FLAT_RTOL,
     MOTION_FLOOR,
     PHASE_RTOL,
@@ -160,7 +160,7 @@ def boundary_ties(boxes: np.ndarray, offs: np.ndarray) -> np.ndarray:
     o = offs.astype(np.float64)
     xs = b[:, 0:1] + b[:, 2:3] * o[None, :, 0]
     ys = b[:, 1:2] + b[:, 3:4] * o[None, :, 1]
-    tie = lambda c: np.abs(c - np.round(c)) <= 2.0 ** -20 * np.maximum(np.abs(c), 1.0)  # noqa: E731
+    tie = lambda c: np.abs(c - np.round(c)) <= 2.0 ** -20 * np.maximum(np.abs(c), 1.0)
     return (tie(xs) | tie(ys)).any(axis=1)
 
 
@@ -273,7 +273,7 @@ def main():
     t_start = time.perf_counter()
     load_start = os.getloadavg()
     res: dict = {"command": "/work/main/.venv/bin/python experiments/bench_features.py",
-                 "date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+                 "date_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
                  "machine": {"cpu": _cpu_model(), "cores": os.cpu_count(), "platform": platform.platform()},
                  "versions": {"python": platform.python_version(), "jax": jax.__version__,
                               "jaxlib": jaxlib.__version__, "numpy": np.__version__, "opencv": cv2.__version__},
@@ -377,7 +377,7 @@ def main():
           f"x{res['binmap']['ratio']:.1f}, {mism} / {bm_np.size} pixels differ", flush=True)
 
     # ---- 3. fused saliency of T frames
-    sal_fn = lambda fr: fused_saliency_batch(fr, long_side=LONG_SIDE)[0]  # noqa: E731
+    sal_fn = lambda fr: fused_saliency_batch(fr, long_side=LONG_SIDE)[0]
     smaps, tsal = bench(sal_fn, frames_dev, repeats=max(rep_jax // 2, 5))
     _, tsal_host = bench(sal_fn, frames, repeats=max(rep_jax // 2, 5))
     smaps_np, tsal_np = bench(np_fused_saliency_batch, frames, repeats=rep_np, warmup=1)
@@ -461,7 +461,7 @@ def _git_state() -> dict:
     import subprocess
 
     root = Path(__file__).resolve().parents[1]
-    run = lambda *a: subprocess.run(["git", *a], cwd=root, capture_output=True, text=True).stdout.strip()  # noqa: E731
+    run = lambda *a: subprocess.run(["git", *a], cwd=root, capture_output=True, text=True).stdout.strip()
     kernels = ["src/jaxsal/color.py", "src/jaxsal/histogram.py", "src/jaxsal/saliency.py"]
     import hashlib
 
@@ -491,7 +491,7 @@ def ms(t):
 def render(res) -> str:
     m, v, s = res["machine"], res["versions"], res["settings"]
     tg = res["targets"]
-    yes = lambda b: "**met**" if b else "**not met**"  # noqa: E731
+    yes = lambda b: "**met**" if b else "**not met**"
     L = ["# Feature-kernel benchmark (issue 2)", "",
          "Reproduce (from /work/main):", "", "    " + res["command"], "",
          f"Generated {res['date_utc']}: {m['cpu']}, {m['cores']} cores ({m['platform']}); Python {v['python']}, "
