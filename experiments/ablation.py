@@ -144,6 +144,7 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--sequences", nargs="+")
     ap.add_argument("--no-peers", action="store_true", help="score the committed peer results instead of running them")
+    ap.add_argument("--one-seed", nargs="*", default=[], metavar="MODE", help="modes run with the first seed only (to save time)")
     ap.add_argument("--only-run", action="store_true",
                     help="track and store the runs of --modes / --seeds, write no report (to split the work over processes)")
     args = ap.parse_args(argv)
@@ -168,7 +169,8 @@ def main(argv=None):
         all_conf, all_iou, all_lost = [], [], []
         frames_n, secs = 0, 0.0
         tag = run_tag(config, params)
-        for seed in args.seeds:
+        seeds = args.seeds[:1] if mode in args.one_seed else args.seeds
+        for seed in seeds:
             for seq in seqs:
                 res = stored_run(mode, tag, seed, seq, functools.partial(run_sequence, jax.random.key(seed), config, params, seq, seq.init_box))
                 if args.only_run:
@@ -178,7 +180,7 @@ def main(argv=None):
                 seed_auc[name][seq.name].append(ev["auc"])
                 frames_n += len(res.frame_times) - 1
                 secs += float(np.sum(res.frame_times[1:]))
-                if seed == args.seeds[0]:
+                if seed == seeds[0]:
                     metrics.write_results(results_dir, name, seq.name, res.boxes, res.frame_times)
                     ev.update(fps=res.fps, compile_seconds=res.compile_seconds, lost_frames=int(res.info.lost.sum()),
                               redetected_frames=int(res.info.redetected.sum()))
@@ -234,7 +236,7 @@ def main(argv=None):
         "cpus": os.cpu_count(), "jax": jax.__version__, "python": platform.python_version(),
         "load_avg_start": load0, "load_avg_end": os.getloadavg(), "peers_run": peer_run,
         "git": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=HERE).stdout.strip(),
-        "particles": args.particles, "seeds": args.seeds, "params": params_used,
+        "particles": args.particles, "seeds": args.seeds, "one_seed": args.one_seed, "params": params_used,
         "per_sequence": everything, "summary": summary, "seed_spread": spread, "cross_validated": cvs,
         "fps_total": fps_total, "confidence_vs_iou": conf_iou, "plots": plot_files,
     }
@@ -251,7 +253,8 @@ def render(report: dict, names: list[str], attrs: dict) -> str:
         "# Ablation (paper Fig. 5) and OpenCV peers on every real target, in one run",
         "",
         f"`python experiments/ablation.py` on {report['date']}, {report['machine']} x{report['cpus']}, JAX {report['jax']}, "
-        f"git {report['git']}, N = {report['particles']}, seeds {', '.join(map(str, report['seeds']))}; "
+        f"git {report['git']}, N = {report['particles']}, seeds {', '.join(map(str, report['seeds']))}"
+        f"{' (' + ', '.join(report.get('one_seed') or []) + ': the first only)' if report.get('one_seed') else ''}; "
         f"{len(names)} targets. Every jaxsal mode runs at its own parameters (`jaxsal.presets`, chosen by "
         "`experiments/cross_validate.py`: 5-fold cross-validation over sequences). OpenCV peers "
         f"{'ran in this run' if report['peers_run'].get('ran') else 'are the committed results'} "

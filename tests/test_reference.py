@@ -80,20 +80,29 @@ HW = (96, 128)
 T = 3  # steps compared per configuration
 SMALL = dict(n_particles=32, grid=16, saliency_grid=10, gradient_grid=8)
 
+
+def _scenario(name, **overrides):
+    """Preset ``name``'s configuration with the library's default parameters (the presets' tuned values
+    change with each selection; the scenarios below were built to reach every branch at these)."""
+    config, _ = presets.preset(name, **{k: v for k, v in overrides.items() if k not in TrackerParams._fields})
+    return config, TrackerParams(**{k: v for k, v in overrides.items() if k in TrackerParams._fields})
+
+
+_PAPER = {k: v for k, v in presets.PRESETS["paper"].params.items() if k in ("lam_ring", "learn_min_conf", "redetect_below", "redetect_margin")}
+
 CONFIGS = {
-    # preset "fused" as is (32 particles)
-    "fused": presets.preset("fused", n_particles=32),
+    # preset "fused" (32 particles)
+    "fused": _scenario("fused", n_particles=32),
     # the same compiled kernel, other parameters: saliency_mix, two lambdas, resampling every step
-    "fused_mix": presets.preset("fused", n_particles=32, saliency_mix=0.6, lam_saliency=25.0, resample_ess=1.0,
-                                update_max_rho=0.6),
+    "fused_mix": _scenario("fused", n_particles=32, saliency_mix=0.6, lam_saliency=25.0, resample_ess=1.0, update_max_rho=0.6),
     # colour + saliency + ring + contrast + correlation template (no ASVM, no re-detection)
-    "full": presets.preset("full", **SMALL, svm_budget=0, redetect_candidates=0, cf_size=16),
+    "full": _scenario("full", **SMALL, svm_budget=0, redetect_candidates=0, cf_size=16),
     # spatial colour layout and the shape cue, colour only; the colour maps at factor 2 and the saliency
     # map at factor 3; the contrast without a ring (a small lam: the 2 x 2 cells of a 9 x 7 px target are noisy)
     "cells": (TrackerConfig(**SMALL, color_cells=2, gradient_bins=6, likelihood="color", color_long_side=64,
                             long_side=48, ring=0.0, surround=2.0), TrackerParams(lam=4.0, update_max_rho=0.7)),
     # eq. 10 as printed (one lambda, no ring) with re-detection on every frame ("paper" without the ASVM)
-    "paper": presets.preset("paper", **SMALL, svm_budget=0),
+    "paper": _scenario("paper", **SMALL, svm_budget=0, **_PAPER),
 }
 
 

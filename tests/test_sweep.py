@@ -89,16 +89,26 @@ def _wait(*procs, timeout=300):
 @pytest.fixture(scope="module")
 def four_devices(tmp_path_factory):
     d = tmp_path_factory.mktemp("four")
-    _wait(_child(str(d / "mesh4.npy"), "--also-single", str(d / "mesh1.npy"), "--also-two", str(d / "mesh2.npy"), devices=4))
-    return np.load(d / "mesh4.npy"), np.load(d / "mesh1.npy"), np.load(d / "mesh2.npy")
+    _wait(_child(str(d / "mesh4.npy"), "--also-single", str(d / "mesh1.npy"), "--also-two", str(d / "mesh2.npy"),
+                 "--template", str(d / "template.npy"), devices=4))
+    return np.load(d / "mesh4.npy"), np.load(d / "mesh1.npy"), np.load(d / "mesh2.npy"), np.load(d / "template.npy")
 
 
 def test_sharded_over_one_two_or_four_devices_is_bit_identical(four_devices):
-    sharded, single, two = four_devices
+    sharded, single, two, _ = four_devices
     assert sharded.shape == (8, 10, 4) and np.all(np.isfinite(sharded))
     # Every setting runs through the same compiled per-device block: identical boxes.
     np.testing.assert_array_equal(sharded, single)
     np.testing.assert_array_equal(two, single)
+
+
+def test_the_correlation_template_agrees_across_device_counts_to_round_off(four_devices):
+    # Known limit: the template's FFTs (jnp.fft.rfft2 / irfft2 on XLA's CPU backend) round differently in
+    # the 4-device program than in the 1-device one (measured: up to 2e-4 px over 10 frames), so with
+    # cf_size > 0 sweeps agree across device counts to round-off, not bit for bit.
+    sharded, single = four_devices[3]
+    assert sharded.shape == (8, 10, 4) and np.all(np.isfinite(sharded))
+    np.testing.assert_allclose(sharded, single, rtol=0, atol=1e-2)
 
 
 def test_two_processes_with_gloo_equal_one_process(tmp_path, four_devices):

@@ -57,7 +57,20 @@ class Preset(NamedTuple):
 _STAGE1 = dict(lam=18.81, lam_ring=7.074, sigma_pos=0.3033, sigma_scale=0.002986, sigma_aspect=0.001083, velocity=0.5725,
                update_rate=0.04155, update_max_rho=0.3297, resample_ess=0.2395, lost_below=0.1337)
 # Stage 2 (experiments/results/select/<mode>): each mode's own cue knobs on top of stage 1.
-_STAGE2: dict[str, dict[str, float]] = {"color": {}, "saliency": {}, "fused": {}, "asvm": {}, "full": {}, "paper": {}}
+_STAGE2: dict[str, dict[str, float]] = {
+    "color": {},
+    # not selected yet (its stage-2 search was stopped for time): the stage-1 base and the library defaults.
+    "asvm": {},
+    # 6 random settings of select_saliency.toml, 5-fold CV 0.156 (all-data 0.156); every fold chose 3.
+    "saliency": dict(lam_saliency=68.59, w_color=0.02764, w_intensity=0.4535, w_motion=0.2804, sigma_pos=0.1686),
+    # 6 random settings of select_paper.toml, 5-fold CV 0.350 (all-data 0.350); every fold chose 0.
+    "paper": dict(lam=14.57, svm_weight=3.311, svm_C=0.9534, sigma_pos=0.1451),
+    # 6 random settings of select_fused.toml, 5-fold CV 0.383 (all-data 0.400); folds chose 0, 0, 0, 4, 0.
+    "fused": dict(lam=18.23, lam_saliency=47.74, saliency_mix=0.3297, lam_ring=2.442),
+    # 16 random settings of select_full.toml, 5-fold CV 0.529 (all-data 0.539); folds chose 3, 3, 6, 3, 6.
+    "full": dict(lam_cf=44.42, cf_rate=0.009595, cf_sigma=1.884, lam_contrast=23.61, lam_saliency=24.49, saliency_mix=0.2117,
+                 svm_weight=2.176, learn_min_conf=0.1643, redetect_below=0.05767),
+}
 _PAPER_PARAMS = dict(lam_ring=0.0, learn_min_conf=0.0, redetect_below=1.0, redetect_margin=-100.0)
 
 

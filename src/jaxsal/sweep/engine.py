@@ -17,7 +17,9 @@ public kernel (:func:`jaxsal.kernel.build`). Per ``config.chunk`` frames:
 Every setting therefore runs through the same compiled per-device program,
 whatever the number of devices or processes, so 1, 2, 4 or 8 devices give
 bit-identical boxes (tested), and so does the position of a setting in its
-block.
+block. One exception: the correlation template's FFTs (``cf_size > 0``) are
+rounded differently by XLA's CPU backend in each device count's program, so
+with the template results agree to round-off only (tested to 1e-2 px).
 """
 
 from __future__ import annotations
