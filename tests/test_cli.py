@@ -223,7 +223,9 @@ def test_track_video_draws_the_particles(tmp_path, capsys):
     d, gt = _plain_sequence(tmp_path)
     assert not any(_particle_pixels(cv2.imread(str(p))).any() for p in sorted((d / "img").iterdir()))
     video = tmp_path / "x.mp4"
-    assert main(["track", str(d), "--particles", "16", "--mode", "color", "--video", str(video)]) == 0
+    # the motion noise the bounds below assume (the preset's cross-validated values spread wider)
+    noise = ["--param", "sigma_pos=0.15", "--param", "velocity=0.1"]
+    assert main(["track", str(d), "--particles", "16", "--mode", "color", *noise, "--video", str(video)]) == 0
     cap = cv2.VideoCapture(str(video))
     n = 0
     while True:

@@ -109,7 +109,7 @@ def test_grid_order_and_size():
 
 
 def test_grid_file_order_range_first():
-    spec = parse_sweep("[params]\ngamma = { min = 1, max = 2, num = 2 }\nlam = [5, 6, 7]\n")
+    spec = parse_sweep("[params]\nsvm_weight = { min = 1, max = 2, num = 2 }\nlam = [5, 6, 7]\n")
     assert [(c["svm_weight"], c["lam"]) for c in configurations(spec)] == [
         (1.0, 5.0), (1.0, 6.0), (1.0, 7.0), (2.0, 5.0), (2.0, 6.0), (2.0, 7.0)]
 
@@ -124,13 +124,13 @@ def test_log_grid_is_geometric_with_exact_endpoints():
 
 
 def test_nothing_swept_gives_one_configuration():
-    spec = parse_sweep("[params]\nlam = 3\ngamma = 1.5\n")
+    spec = parse_sweep("[params]\nlam = 3\nsvm_weight = 1.5\n")
     assert configurations(spec) == [{"lam": 3.0, "svm_weight": 1.5}]
     assert configurations(spec, random=7, seed=1) == [{"lam": 3.0, "svm_weight": 1.5}]
 
 
 def test_range_without_num_needs_random():
-    spec = parse_sweep("[params]\nlam = [1, 2]\ngamma = { min = 0, max = 4 }\n", "s.toml")
+    spec = parse_sweep("[params]\nlam = [1, 2]\nsvm_weight = { min = 0, max = 4 }\n", "s.toml")
     with pytest.raises(SweepFileError, match=r"^s\.toml: \[params\] svm_weight: needs num = N for a grid, or use --random K$"):
         configurations(spec)
     assert spec.grid_size() is None
@@ -209,7 +209,7 @@ def test_nan_and_out_of_range_values_parse_and_are_bad():
 
 
 def test_nan_range_parses():
-    spec = parse_sweep("[params]\nlam = { min = nan, max = 1, num = 2 }\ngamma = { min = -inf, max = inf }\n")
+    spec = parse_sweep("[params]\nlam = { min = nan, max = 1, num = 2 }\nsvm_weight = { min = -inf, max = inf }\n")
     valid, bad = split_valid(configurations(spec, random=3))
     assert valid == [] and len(bad) == 3
     assert all("lam is NaN" in r for _, _, r in bad)
@@ -244,7 +244,7 @@ ERRORS = [
     ("params = [1]\n", "params: must be a table"),
     ("[sweep]\nmdoe = 'full'\n", "[sweep] mdoe: unknown key (did you mean 'mode'?)"),
     ("[sweep]\nlam = 1\n", "[sweep] lam: unknown key (a TrackerParams field: put it in [params])"),
-    ("[sweep]\nmode = 'ful'\n", "[sweep] mode: must be one of color, saliency, fused, asvm, full, got 'ful' (did you mean 'full'?)"),
+    ("[sweep]\nmode = 'ful'\n", "[sweep] mode: must be one of color, saliency, fused, asvm, full, paper, got 'ful' (did you mean 'full'?)"),
     ("[sweep]\nmode = 3\n", "[sweep] mode: must be one of"),
     ("[sweep]\nparticles = 0\n", "[sweep] particles: must be an integer >= 1, got 0"),
     ("[sweep]\nparticles = 256.0\n", "[sweep] particles: must be an integer >= 1, got 256.0"),
@@ -276,21 +276,21 @@ ERRORS = [
     ("[params]\nlam = [1.0, {min = 1, max = 2}]\n", "[params] lam: element 2 must be a number, got a table"),
     ("[params]\nlam = [1e10, 1000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000]\n",  # noqa: E501 - a literal that overflows float64
      "[params] lam: 1000"),
-    ("[params]\ngamma = { min = 0, max = 1, step = 0.1 }\n", "[params] svm_weight: unknown range key 'step'"),
-    ("[params]\ngamma = { min = 0, max = 1, nm = 3 }\n", "[params] svm_weight: unknown range key 'nm' (did you mean 'num'?)"),
-    ("[params]\ngamma = { max = 1 }\n", "[params] svm_weight: a range needs min (it has max)"),
-    ("[params]\ngamma = { min = 1 }\n", "[params] svm_weight: a range needs max (it has min)"),
-    ("[params]\ngamma = {}\n", "[params] svm_weight: a range needs min (it has no keys)"),
+    ("[params]\nsvm_weight = { min = 0, max = 1, step = 0.1 }\n", "[params] svm_weight: unknown range key 'step'"),
+    ("[params]\nsvm_weight = { min = 0, max = 1, nm = 3 }\n", "[params] svm_weight: unknown range key 'nm' (did you mean 'num'?)"),
+    ("[params]\nsvm_weight = { max = 1 }\n", "[params] svm_weight: a range needs min (it has max)"),
+    ("[params]\nsvm_weight = { min = 1 }\n", "[params] svm_weight: a range needs max (it has min)"),
+    ("[params]\nsvm_weight = {}\n", "[params] svm_weight: a range needs min (it has no keys)"),
     ("[params.svm_weight]\nmin = 0\n", "[params] svm_weight: a range needs max"),
-    ("[params]\ngamma = { min = 4, max = 1 }\n", "[params] svm_weight: min (4) is above max (1)"),
-    ("[params]\ngamma = { min = '0', max = 1 }\n", "[params] svm_weight: min must be a number, got a string"),
-    ("[params]\ngamma = { min = 0, max = false }\n", "[params] svm_weight: max must be a number, got a boolean"),
-    ("[params]\ngamma = { min = 0, max = 1, log = true }\n", "[params] svm_weight: log = true needs min > 0, got min = 0"),
-    ("[params]\ngamma = { min = -1, max = 1, log = true }\n", "[params] svm_weight: log = true needs min > 0, got min = -1"),
-    ("[params]\ngamma = { min = 1, max = 2, log = 'yes' }\n", "[params] svm_weight: log must be true or false, got a string"),
-    ("[params]\ngamma = { min = 1, max = 2, num = 0 }\n", "[params] svm_weight: num: must be an integer >= 1, got 0"),
-    ("[params]\ngamma = { min = 1, max = 2, num = 2.5 }\n", "[params] svm_weight: num: must be an integer >= 1, got 2.5"),
-    ("[params]\ngamma = { min = 1, max = 2, num = true }\n", "[params] svm_weight: num: must be an integer >= 1, got a boolean"),
+    ("[params]\nsvm_weight = { min = 4, max = 1 }\n", "[params] svm_weight: min (4) is above max (1)"),
+    ("[params]\nsvm_weight = { min = '0', max = 1 }\n", "[params] svm_weight: min must be a number, got a string"),
+    ("[params]\nsvm_weight = { min = 0, max = false }\n", "[params] svm_weight: max must be a number, got a boolean"),
+    ("[params]\nsvm_weight = { min = 0, max = 1, log = true }\n", "[params] svm_weight: log = true needs min > 0, got min = 0"),
+    ("[params]\nsvm_weight = { min = -1, max = 1, log = true }\n", "[params] svm_weight: log = true needs min > 0, got min = -1"),
+    ("[params]\nsvm_weight = { min = 1, max = 2, log = 'yes' }\n", "[params] svm_weight: log must be true or false, got a string"),
+    ("[params]\nsvm_weight = { min = 1, max = 2, num = 0 }\n", "[params] svm_weight: num: must be an integer >= 1, got 0"),
+    ("[params]\nsvm_weight = { min = 1, max = 2, num = 2.5 }\n", "[params] svm_weight: num: must be an integer >= 1, got 2.5"),
+    ("[params]\nsvm_weight = { min = 1, max = 2, num = true }\n", "[params] svm_weight: num: must be an integer >= 1, got a boolean"),
 ]
 
 
@@ -306,7 +306,7 @@ def test_file_errors(doc, expected):
 
 def test_syntax_error_has_line_and_column():
     with pytest.raises(SweepFileError, match=r"^s\.toml: invalid TOML: .*\(at line 3, column \d+\)$"):
-        parse_sweep("[params]\nlam = 1\ngamma = = 2\n", "s.toml")
+        parse_sweep("[params]\nlam = 1\nsvm_weight = = 2\n", "s.toml")
 
 
 def test_error_is_a_data_error():
