@@ -107,7 +107,7 @@ def main(argv=None) -> int:
         c1, t1, box_together = timed(together, args.repeats)
         # K separate runs with the keys track gives each target (fold_in(key, k)), so the boxes must agree.
         keys = jaxsal.tracker.target_keys(key, k)
-        separate = lambda boxes=boxes, keys=keys: [jaxsal.track(keys[i], config, params, frames, boxes[i])[1].box for i in range(k)]
+        separate = lambda boxes=boxes, keys=keys, k=k: [jaxsal.track(keys[i], config, params, frames, boxes[i])[1].box for i in range(k)]
         c2, t2, box_separate = timed(separate, args.repeats)
         box_separate = np.stack(box_separate)  # (K, T, 4) like track's
         diff = float(np.max(np.abs(np.asarray(box_together) - box_separate)))
