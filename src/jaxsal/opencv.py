@@ -60,6 +60,7 @@ from jaxsal.config import TrackerConfig
 from jaxsal.params import TrackerParams, check_params
 from jaxsal.presets import preset
 from jaxsal.state import Info, TrackerState
+from jaxsal.tracker import check_box
 
 __all__ = ["Tracker", "programs"]
 
@@ -132,16 +133,7 @@ def _check_cv_box(box, height: int, width: int) -> np.ndarray:
         b = np.asarray(box, np.float64)
     except (TypeError, ValueError):
         raise ValueError(f"box must be 4 numbers (x, y, w, h), got {box!r}") from None
-    if b.shape != (4,):
-        raise ValueError(f"box must be (x, y, w, h), got shape {b.shape}")
-    if not np.all(np.isfinite(b)):
-        raise ValueError(f"box must be finite, got {b.tolist()}")
-    x, y, w, h = b
-    if w <= 0 or h <= 0:
-        raise ValueError(f"box must have positive width and height, got w={w:g}, h={h:g}")
-    if x >= width or y >= height or x + w <= 0 or y + h <= 0:
-        raise ValueError(f"box {b.tolist()} (0-based x, y, w, h) lies outside the {width}x{height} frame")
-    return b
+    return check_box(b, height, width, origin=0)
 
 
 class Tracker:

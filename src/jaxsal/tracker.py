@@ -74,8 +74,9 @@ def check_frames(frames, *, single: bool = False) -> None:
         raise TypeError(f"frames must be uint8 or float in [0, 1], got {dtype}")
 
 
-def check_box(box, height: int, width: int) -> np.ndarray:
-    """Validate an OTB ``(x, y, w, h)`` start box for a ``height x width`` frame.
+def check_box(box, height: int, width: int, *, origin: int = 1) -> np.ndarray:
+    """Validate an OTB ``(x, y, w, h)`` start box for a ``height x width`` frame
+    (``origin=0``: OpenCV's 0-based pixels, as :class:`jaxsal.Tracker` takes them).
 
     Returns:
       The box as a ``(4,)`` float64 array.
@@ -92,8 +93,9 @@ def check_box(box, height: int, width: int) -> np.ndarray:
     x, y, w, h = b
     if w <= 0 or h <= 0:
         raise ValueError(f"box must have positive width and height, got w={w:g}, h={h:g}")
-    if x - 1 >= width or y - 1 >= height or x - 1 + w <= 0 or y - 1 + h <= 0:
-        raise ValueError(f"box {b.tolist()} lies outside the {width}x{height} frame")
+    if x - origin >= width or y - origin >= height or x - origin + w <= 0 or y - origin + h <= 0:
+        where = " (0-based x, y, w, h)" if origin == 0 else ""
+        raise ValueError(f"box {b.tolist()}{where} lies outside the {width}x{height} frame")
     return b
 
 
