@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis.extra.numpy import arrays
 
-from jaxsal.color import atan2, hsi_bin_indices, n_color_bins, rgb_to_hsi
+from jaxsal.color import atan2, channel_mean, hsi_bin_indices, n_color_bins, rgb_to_hsi, to_float_image
 
 
 def ref_hsi(r, g, b):
@@ -129,3 +129,15 @@ def test_saturation_on_a_bin_edge_bins_exactly():
     out = np.asarray(rgb_to_hsi(np.array([[[3, 2, 7]]], np.uint8)))[0, 0]
     assert out[1] == 0.5
     assert (int(hsi_bin_indices(out)) // 4) % 8 == 4
+
+
+@pytest.mark.parametrize("shape", [(48, 64, 3), (3, 24, 40, 3)])
+def test_channel_mean_is_jnp_mean(shape):
+    # channel_mean replaces jnp.mean(rgb, axis=-1) for speed; it must give the same bits
+    # (the tracker's results were measured with the reduction), and (R + G + B) / 3 to round-off.
+    rng = np.random.default_rng(3)
+    for x in (rng.random(shape, dtype=np.float32), to_float_image(rng.integers(0, 256, shape, dtype=np.uint8))):
+        x = jnp.asarray(x)
+        got = np.asarray(jax.jit(channel_mean)(x))
+        np.testing.assert_array_equal(got, np.asarray(jax.jit(lambda a: jnp.mean(a, axis=-1))(x)))
+        np.testing.assert_allclose(got, np.asarray(x, np.float64).mean(axis=-1), rtol=0, atol=2e-7)

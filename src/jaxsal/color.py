@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 from jax.typing import ArrayLike
 
-__all__ = ["rgb_to_hsi", "hsi_bin_indices", "to_float_image", "intensity", "n_color_bins", "atan2"]
+__all__ = ["rgb_to_hsi", "hsi_bin_indices", "to_float_image", "intensity", "channel_mean", "n_color_bins", "atan2"]
 
 _TWO_PI = 2.0 * jnp.pi
 
@@ -67,10 +67,22 @@ def to_float_image(frame: ArrayLike) -> jax.Array:
     return jnp.clip(frame.astype(jnp.float32), 0.0, 1.0)
 
 
+def channel_mean(rgb: ArrayLike) -> jax.Array:
+    """``(R + G + B) / 3`` of a float ``(..., 3)`` image: the mean over its last axis.
+
+    Written as elementwise adds, not ``jnp.mean(rgb, axis=-1)``: XLA:CPU's
+    reduction over a minor axis of 3 does not vectorise (a 640x360 frame took
+    12.6 ms against 0.12 ms). The adds are in the order XLA:CPU's reduction
+    takes, ``(R + B) + G``, then the division by 3, so the result is bit-identical
+    to ``jnp.mean`` there (``tests/test_color.py``).
+    """
+    rgb = jnp.asarray(rgb)
+    return ((rgb[..., 0] + rgb[..., 2]) + rgb[..., 1]) / jnp.asarray(3, rgb.dtype)
+
+
 def intensity(frame: ArrayLike) -> jax.Array:
     """HSI intensity ``I = (R + G + B) / 3`` of an RGB image, ``float32`` in ``[0, 1]``."""
-    rgb = to_float_image(frame)
-    return jnp.mean(rgb, axis=-1)
+    return channel_mean(to_float_image(frame))
 
 
 def rgb_to_hsi(frame: ArrayLike) -> jax.Array:

@@ -90,7 +90,7 @@ from jax.typing import ArrayLike
 
 from jaxsal import appearance, particle, redetect, svm
 from jaxsal.boxes import cxcywh_to_xywh, xywh_to_cxcywh
-from jaxsal.color import hsi_bin_indices, rgb_to_hsi, to_float_image
+from jaxsal.color import channel_mean, hsi_bin_indices, rgb_to_hsi, to_float_image
 from jaxsal.config import SVM_NEGATIVES, SVM_POSITIVES, TrackerConfig
 from jaxsal.gradient import orientation_bins
 from jaxsal.params import TrackerParams
@@ -147,7 +147,7 @@ def _color_maps(config: TrackerConfig, frame: jax.Array):
     k = appearance.color_factor(config, frame.shape[0], frame.shape[1])
     rgb = downsample(frame, k) if k > 1 else frame
     bins = hsi_bin_indices(rgb_to_hsi(rgb), config.color_bins)
-    gray = jnp.mean(to_float_image(rgb), axis=-1) if (config.gradient_bins or config.cf_size) else None
+    gray = channel_mean(to_float_image(rgb)) if (config.gradient_bins or config.cf_size) else None
     ori = mag = None
     if config.gradient_bins:
         ori, mag = orientation_bins(gray, config.gradient_bins)
@@ -164,7 +164,7 @@ def _features(config: TrackerConfig, params: TrackerParams, frames: ArrayLike, p
 def _intensity(config: TrackerConfig, frame: ArrayLike) -> jax.Array:
     frame = jnp.asarray(frame)
     k = working_factor(frame.shape[0], frame.shape[1], config.long_side)
-    return jnp.mean(downsample(frame, k), axis=-1)
+    return channel_mean(downsample(frame, k))
 
 
 # --------------------------------------------------------------------------- init and step

@@ -1,0 +1,172 @@
+"""Where the default tracker's frame goes (issue 15): per-part cost by ablation, per frame size.
+
+For each frame size (DragonBaby's 640x360 frames, and the same frames resized
+to 320x240 and 1280x720 with ``cv2.INTER_AREA`` / ``INTER_LINEAR``, boxes
+scaled alike), the public kernel (:func:`jaxsal.kernel.build`) of the default
+``full`` preset and of variants with one part switched off:
+
+* ``features``: ``jax.jit(kernel.features)`` on a chunk of T frames, per frame;
+* ``step``: ``jax.jit(kernel.scan)`` over the same T frames' precomputed
+  features, per frame.
+
+A part's cost is the step time of ``full`` minus the step time without it
+(parts interact a little: e.g. without the ASVM its 12 learning boxes are not
+scored either, which is part of the ASVM's cost). Times are medians over
+``--repeats`` calls after a warm-up call; compile time is apart.
+
+    /work/main/.venv/bin/python experiments/profile_step.py [--sizes 640x360] [--repeats 7]
+
+Writes experiments/results/profile_step.{md,json}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsal import datasets, kernel, presets
+
+ROOT = Path(__file__).resolve().parents[1]
+OTB = ROOT.parent / "shared" / "data" / "otb"
+OUT = Path(__file__).resolve().parent / "results"
+
+VARIANTS = {
+    "full": {},
+    "no ASVM": dict(svm_budget=0),
+    "no re-detection": dict(redetect_candidates=0),
+    "no template": dict(cf_size=0),
+    "no surround (contrast)": dict(surround=0.0),
+    "no ring": dict(ring=0.0),
+    "colour preset": None,  # preset "color" at the same N
+    "full N=64": dict(n_particles=64),
+    "full N=1024": dict(n_particles=1024),
+}
+
+
+def load(size: tuple[int, int] | None, n_frames: int):
+    seq = datasets.load_sequence(OTB / "DragonBaby")
+    frames = np.asarray(datasets.load_frames(seq)[:n_frames])
+    box = np.asarray(seq.init_box, np.float32)
+    if size is None:
+        return frames, box
+    w, h = size
+    sx, sy = w / frames.shape[2], h / frames.shape[1]
+    interp = cv2.INTER_AREA if sx < 1 else cv2.INTER_LINEAR
+    out = np.stack([cv2.resize(f, (w, h), interpolation=interp) for f in frames])
+    return out, box * np.array([sx, sy, sx, sy], np.float32)
+
+
+def timed(fn, *args, repeats: int):
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t0
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        ts.append(time.perf_counter() - t0)
+    med = float(np.median(ts))
+    return med, max(first - med, 0.0)
+
+
+def profile(frames, box, cfg, prm, repeats):
+    hw = frames.shape[1:3]
+    k = kernel.build(cfg, hw)
+    t = frames.shape[0]
+    fj = jax.jit(k.features)
+    dev = jax.device_put(frames)
+    feat_s, feat_c = timed(fj, prm, dev, repeats=repeats)
+    feats = fj(prm, dev)
+    first = jax.tree_util.tree_map(lambda a: a[0], feats)
+    rest = jax.tree_util.tree_map(lambda a: a[1:], feats)
+    state = jax.jit(k.init)(jax.random.key(0), prm, first, jnp.asarray(box))
+    keys = jax.random.split(jax.random.key(1), t - 1)
+    sj = jax.jit(k.scan)
+    step_s, step_c = timed(sj, keys, prm, state, rest, repeats=repeats)
+    return dict(features_ms=1e3 * feat_s / t, step_ms=1e3 * step_s / (t - 1), features_compile_s=feat_c, step_compile_s=step_c)
+
+
+def machine() -> dict:
+    cpu = platform.processor() or ""
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    dirty = bool(subprocess.run(["git", "status", "--porcelain", "src"], cwd=ROOT, capture_output=True, text=True).stdout.strip())
+    return dict(cpu=cpu, cores=os.cpu_count(), python=platform.python_version(), jax=jax.__version__, numpy=np.__version__,
+                git=rev + ("+dirty" if dirty else ""), load_start=os.getloadavg())
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", nargs="+", default=["320x240", "640x360", "1280x720"])
+    ap.add_argument("--frames", type=int, default=33)
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    ap.add_argument("--out", type=Path, default=OUT / "profile_step")
+    a = ap.parse_args()
+    info = machine()
+    t_start = time.time()
+    rows = []
+    for size in a.sizes:
+        w, h = (int(v) for v in size.split("x"))
+        frames, box = load(None if (w, h) == (640, 360) else (w, h), a.frames)
+        for name in a.variants:
+            over = VARIANTS[name]
+            if over is None:
+                cfg, prm = presets.preset("color", n_particles=256)
+            else:
+                cfg, prm = presets.preset("full", **over)
+            r = profile(frames, box, cfg, prm, a.repeats)
+            r.update(size=size, variant=name, load=os.getloadavg()[0])
+            rows.append(r)
+            print(f"{size} {name:24s} features {r['features_ms']:6.2f} ms  step {r['step_ms']:6.2f} ms  "
+                  f"(compile {r['features_compile_s']:.1f} + {r['step_compile_s']:.1f} s)  load {r['load']:.2f}", flush=True)
+    info.update(load_end=os.getloadavg(), seconds=time.time() - t_start,
+                date=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"))
+    res = dict(machine=info, frames=a.frames, repeats=a.repeats, rows=rows)
+    a.out.with_suffix(".json").write_text(json.dumps(res, indent=1))
+    write_md(res, a.out.with_suffix(".md"))
+    print("wrote", a.out.with_suffix(".md"))
+
+
+def write_md(res, path: Path):
+    m = res["machine"]
+    lines = [
+        "# Where the default tracker's frame goes (issue 15)", "",
+        "Reproduce: `/work/main/.venv/bin/python experiments/profile_step.py`", "",
+        f"{m['date']}: {m['cpu']}, {m['cores']} cores; Python {m['python']}, JAX {m['jax']}, NumPy {m['numpy']}; source {m['git']}. "
+        f"Load average at start {[round(v, 2) for v in m['load_start']]}, at end {[round(v, 2) for v in m['load_end']]}; {m['seconds']:.0f} s.", "",
+        f"DragonBaby's first {res['frames']} frames (resized for the other sizes), preset `full` at N = 256 unless named; "
+        f"`features` = jitted `kernel.features` on the chunk, `step` = jitted `kernel.scan` over the chunk's precomputed features; "
+        f"medians of {res['repeats']} calls after a warm-up, per frame. *Part* = full's step minus the variant's step.", "",
+    ]
+    for size in dict.fromkeys(r["size"] for r in res["rows"]):
+        rows = [r for r in res["rows"] if r["size"] == size]
+        full = next((r for r in rows if r["variant"] == "full"), None)
+        lines += [f"## {size}", "", "| variant | features ms/frame | step ms/frame | frame ms | FPS | part (step) ms | compile s (features + step) |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in rows:
+            part = "" if full is None or r["variant"] == "full" or r["variant"].startswith(("full N", "colour")) else f"{full['step_ms'] - r['step_ms']:.2f}"
+            tot = r["features_ms"] + r["step_ms"]
+            lines.append(f"| {r['variant']} | {r['features_ms']:.2f} | {r['step_ms']:.2f} | {tot:.2f} | {1e3 / tot:.0f} | {part} | "
+                         f"{r['features_compile_s']:.1f} + {r['step_compile_s']:.1f} |")
+        lines.append("")
+    path.write_text("\n".join(lines))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
