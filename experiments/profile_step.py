@@ -7,14 +7,20 @@ scaled alike), the public kernel (:func:`jaxsal.kernel.build`) of the default
 
 * ``features``: ``jax.jit(kernel.features)`` on a chunk of T frames, per frame;
 * ``step``: ``jax.jit(kernel.scan)`` over the same T frames' precomputed
-  features, per frame.
+  features, per frame;
+* where OpenCV's contrib trackers are installed (the peers' environment),
+  OpenCV CSRT's ``update`` on the same frames in the same run, for the ratio
+  the issue asks for (jaxsal FPS / CSRT FPS).
+
+The ablation variants run at 640x360 (``--variant-sizes``); the other sizes
+run ``full`` and the colour preset.
 
 A part's cost is the step time of ``full`` minus the step time without it
 (parts interact a little: e.g. without the ASVM its 12 learning boxes are not
 scored either, which is part of the ASVM's cost). Times are medians over
 ``--repeats`` calls after a warm-up call; compile time is apart.
 
-    /work/main/.venv/bin/python experiments/profile_step.py [--sizes 640x360] [--repeats 7]
+    experiments/peers/.venv/bin/python experiments/profile_step.py [--sizes 640x360] [--repeats 7]
 
 Writes experiments/results/profile_step.{md,json}.
 """
@@ -98,6 +104,23 @@ def profile(frames, box, cfg, prm, repeats):
     return dict(features_ms=1e3 * feat_s / t, step_ms=1e3 * step_s / (t - 1), features_compile_s=feat_c, step_compile_s=step_c)
 
 
+def time_csrt(frames, box, repeats: int):
+    """Median seconds per ``update`` of OpenCV CSRT over the frames (BGR), ``None`` without contrib."""
+    if not hasattr(cv2, "TrackerCSRT_create"):
+        return None
+    bgr = [np.ascontiguousarray(f[..., ::-1]) for f in frames]
+    x, y, w, h = (float(v) for v in box)
+    per = []
+    for _ in range(max(1, repeats // 2)):
+        t = cv2.TrackerCSRT_create()
+        t.init(bgr[0], (int(round(x - 1)), int(round(y - 1)), int(round(w)), int(round(h))))
+        for f in bgr[1:]:
+            t0 = time.perf_counter()
+            t.update(f)
+            per.append(time.perf_counter() - t0)
+    return float(np.median(per))
+
+
 def machine() -> dict:
     cpu = platform.processor() or ""
     try:
@@ -116,6 +139,7 @@ def main():
     ap.add_argument("--frames", type=int, default=33)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    ap.add_argument("--variant-sizes", nargs="+", default=["640x360"], help="sizes that run every variant (the rest: full, colour)")
     ap.add_argument("--out", type=Path, default=OUT / "profile_step")
     a = ap.parse_args()
     info = machine()
@@ -124,7 +148,13 @@ def main():
     for size in a.sizes:
         w, h = (int(v) for v in size.split("x"))
         frames, box = load(None if (w, h) == (640, 360) else (w, h), a.frames)
-        for name in a.variants:
+        csrt = time_csrt(frames, box, a.repeats)
+        if csrt is not None:
+            rows.append(dict(size=size, variant="OpenCV CSRT", features_ms=0.0, step_ms=1e3 * csrt, features_compile_s=0.0,
+                             step_compile_s=0.0, load=os.getloadavg()[0]))
+            print(f"{size} OpenCV CSRT update {1e3 * csrt:.2f} ms", flush=True)
+        names = a.variants if size in a.variant_sizes else [v for v in a.variants if v in ("full", "colour preset")]
+        for name in names:
             over = VARIANTS[name]
             if over is None:
                 cfg, prm = presets.preset("color", n_particles=256)
@@ -135,7 +165,7 @@ def main():
             rows.append(r)
             print(f"{size} {name:24s} features {r['features_ms']:6.2f} ms  step {r['step_ms']:6.2f} ms  "
                   f"(compile {r['features_compile_s']:.1f} + {r['step_compile_s']:.1f} s)  load {r['load']:.2f}", flush=True)
-    info.update(load_end=os.getloadavg(), seconds=time.time() - t_start,
+    info.update(opencv=cv2.__version__, load_end=os.getloadavg(), seconds=time.time() - t_start,
                 date=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"))
     res = dict(machine=info, frames=a.frames, repeats=a.repeats, rows=rows)
     a.out.with_suffix(".json").write_text(json.dumps(res, indent=1))
@@ -152,15 +182,20 @@ def write_md(res, path: Path):
         f"Load average at start {[round(v, 2) for v in m['load_start']]}, at end {[round(v, 2) for v in m['load_end']]}; {m['seconds']:.0f} s.", "",
         f"DragonBaby's first {res['frames']} frames (resized for the other sizes), preset `full` at N = 256 unless named; "
         f"`features` = jitted `kernel.features` on the chunk, `step` = jitted `kernel.scan` over the chunk's precomputed features; "
-        f"medians of {res['repeats']} calls after a warm-up, per frame. *Part* = full's step minus the variant's step.", "",
+        f"medians of {res['repeats']} calls after a warm-up, per frame. *Part* = full's step minus the variant's step. "
+        f"OpenCV {m.get('opencv')} CSRT: median `update` time over the same frames (its row's step column; no features).", "",
     ]
     for size in dict.fromkeys(r["size"] for r in res["rows"]):
         rows = [r for r in res["rows"] if r["size"] == size]
         full = next((r for r in rows if r["variant"] == "full"), None)
+        csrt = next((r for r in rows if r["variant"] == "OpenCV CSRT"), None)
+        if full is not None and csrt is not None:
+            ratio = csrt["step_ms"] / (full["features_ms"] + full["step_ms"])
+            lines += [f"`full` / CSRT frame rate in this run: **{ratio:.2f}x** (target >= 10x).", ""]
         lines += [f"## {size}", "", "| variant | features ms/frame | step ms/frame | frame ms | FPS | part (step) ms | compile s (features + step) |",
                   "|---|---|---|---|---|---|---|"]
         for r in rows:
-            part = "" if full is None or r["variant"] == "full" or r["variant"].startswith(("full N", "colour")) else f"{full['step_ms'] - r['step_ms']:.2f}"
+            part = "" if full is None or r["variant"] == "full" or r["variant"].startswith(("full N", "colour", "OpenCV")) else f"{full['step_ms'] - r['step_ms']:.2f}"
             tot = r["features_ms"] + r["step_ms"]
             lines.append(f"| {r['variant']} | {r['features_ms']:.2f} | {r['step_ms']:.2f} | {tot:.2f} | {1e3 / tot:.0f} | {part} | "
                          f"{r['features_compile_s']:.1f} + {r['step_compile_s']:.1f} |")

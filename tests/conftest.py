@@ -30,3 +30,14 @@ def pytest_unconfigure(config):
     own = os.environ.get("JAXSAL_TESTS_OWN_CACHE")
     if _OWN_CACHE and own and not hasattr(config, "workerinput"):
         shutil.rmtree(own, ignore_errors=True)
+
+
+# The modules that take longest (subprocess sweeps, full-mode compiles) go first, so that
+# pytest-xdist's loadscope hands them out at the start and the workers finish together.
+_SLOW_FIRST = ("test_sweep.py", "test_sweep_cli.py", "test_tune_cli.py", "test_tune.py", "test_full_tracker.py",
+               "test_cli.py", "test_tracker.py", "test_appearance.py", "test_reference.py", "test_doctests.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(_SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))

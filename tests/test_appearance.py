@@ -29,9 +29,10 @@ def _scene(disc=False):
 
 def _maps_models(cfg, prm, box, disc=False):
     k = kernel.build(cfg, FRAME_HW)
-    feats = jax.tree_util.tree_map(lambda a: a[0], k.features(prm, _scene(disc)[None]))
+    feats = jax.tree_util.tree_map(lambda a: a[0], jax.jit(k.features)(prm, _scene(disc)[None]))
     maps = appearance.frame_maps(cfg, prm, feats, FRAME_HW)
-    return maps, appearance.initial_models(cfg, maps, jnp.asarray(box, jnp.float32))
+    # jitted with the maps closed over (their factors stay static): one program, not op-by-op dispatch
+    return maps, jax.jit(lambda b: appearance.initial_models(cfg, maps, b))(jnp.asarray(box, jnp.float32))
 
 
 def test_contrast_prefers_the_right_place_and_size():
@@ -41,7 +42,7 @@ def test_contrast_prefers_the_right_place_and_size():
     maps, models = _maps_models(cfg, prm, target)
     boxes = jnp.asarray([target, [46.0, 32.0, 16.0, 16.0], [38.0, 32.0, 8.0, 8.0], [38.0, 32.0, 32.0, 32.0],
                          [74.0, 32.0, 8.0, 16.0]], jnp.float32)
-    feats = appearance.box_features(cfg, maps, boxes)
+    feats = jax.jit(lambda b: appearance.box_features(cfg, maps, b))(boxes)
     c = np.asarray(appearance.contrast(feats, models))
     assert np.argmax(c) == 0, c
     assert c[0] > c[1] and c[0] > c[2] and c[0] > c[3]   # shifted, too small, too large all score less

@@ -157,7 +157,7 @@ GT3 = "5,5,12,10\n6,6,12,10\n7,7,12,10\n"
 def test_bad_frames_through_the_cli(tmp_path, capsys):
     d = _sequence(tmp_path, "Unreadable", _frames(), GT3)
     (d / "img" / "0002.png").write_bytes(b"not an image at all")
-    assert main(["track", str(d)]) == 2
+    assert main(["track", str(d), "--particles", "16", "--mode", "color"]) == 2
     _one_line_error(capsys, "0002.png")
 
     d = _sequence(tmp_path, "Truncated", _frames(), GT3)
@@ -167,12 +167,12 @@ def test_bad_frames_through_the_cli(tmp_path, capsys):
     for t in range(3):
         data = jpg.tobytes()
         (d / "img" / f"{t + 1:04d}.jpg").write_bytes(data if t != 1 else data[: len(data) // 2])
-    assert main(["track", str(d)]) == 2
+    assert main(["track", str(d), "--particles", "16", "--mode", "color"]) == 2
     _one_line_error(capsys, "0002.jpg")
 
     mixed = _frames(2) + _frames(1, h=20, w=20)
     d = _sequence(tmp_path, "Mixed", mixed, GT3)
-    assert main(["track", str(d)]) == 2
+    assert main(["track", str(d), "--particles", "16", "--mode", "color"]) == 2
     _one_line_error(capsys, "0003.png")
 
 

@@ -34,8 +34,13 @@ def test_asvm_learns_target_against_background():
     assert not np.any(gated.learned)
     p = prm.as_arrays()
     k = kernel.build(cfg, clip.frames.shape[1:3])
-    feats = jax.tree_util.tree_map(lambda a: a[1], k.features(p, clip.frames[10:12]))  # frame 11's motion, as tracked
-    maps = appearance.frame_maps(cfg, p, feats, clip.frames.shape[1:3])
+
+    @jax.jit  # one program, not op-by-op dispatch of every primitive
+    def svm_scores(frames, cand, models, svm_state):
+        feats = jax.tree_util.tree_map(lambda a: a[1], k.features(p, frames))  # frame 11's motion, as tracked
+        maps = appearance.frame_maps(cfg, p, feats, clip.frames.shape[1:3])
+        return appearance.score_boxes(cfg, p, maps, cand, models, svm_state, jnp.float32(0.5))[0].svm_score
+
     gt = boxes.xywh_to_cxcywh(jnp.asarray(clip.boxes[11], jnp.float32))
     rng = np.random.default_rng(0)
     background = []
@@ -45,8 +50,7 @@ def test_asvm_learns_target_against_background():
         if metrics.iou(boxes.cxcywh_to_xywh(b)[None], clip.boxes[11][None])[0] == 0:
             background.append(b)
     cand = jnp.asarray(np.vstack([np.asarray(gt)[None], np.stack(background)]), jnp.float32)
-    sc, _ = appearance.score_boxes(cfg, p, maps, cand, state.models, state.svm, jnp.float32(0.5))
-    f = np.asarray(sc.svm_score)
+    f = np.asarray(svm_scores(clip.frames[10:12], cand, state.models, state.svm))
     assert f[0] > np.mean(f[1:]) + 0.5, f
     assert f[0] > np.percentile(f[1:], 90)
 

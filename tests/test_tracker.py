@@ -1,5 +1,7 @@
 """The particle-filter tracker: determinism, scan vs step loop, batching, no recompiles, no NaN."""
 
+import time
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -71,7 +73,7 @@ def test_kernel_traces_under_jit_vmap_and_scan(clip):
     """The public kernel is pure: its init and step jit, vmap over settings and scan."""
     k = kernel.build(CFG, clip.frames.shape[1:3])
     prm = PRM.as_arrays()
-    feats = k.features(prm, clip.frames, None)
+    feats = jax.jit(k.features)(prm, clip.frames, None)
     f0 = jax.tree_util.tree_map(lambda a: a[0], feats)
     rest = jax.tree_util.tree_map(lambda a: a[1:], feats)
     state = jax.jit(k.init)(jax.random.key(0), prm, f0, jnp.asarray(clip.boxes[0], jnp.float32))
@@ -83,7 +85,7 @@ def test_kernel_traces_under_jit_vmap_and_scan(clip):
     np.testing.assert_allclose(info.box[-1], i.box, atol=2e-3)
     lams = jnp.asarray([8.0, 30.0])
     batch = jax.tree_util.tree_map(lambda v: jnp.full((2,), v), prm)._replace(lam=lams)
-    bstate = jax.vmap(k.init, in_axes=(None, 0, None, None))(jax.random.key(0), batch, f0, clip.boxes[0])
+    bstate = jax.jit(jax.vmap(k.init, in_axes=(None, 0, None, None)))(jax.random.key(0), batch, f0, clip.boxes[0])
     _, binfo = jax.jit(jax.vmap(k.scan, in_axes=(None, 0, 0, None)))(keys, batch, bstate, rest)
     assert binfo.box.shape == (2, len(clip.frames) - 1, 4)
     _, one = jax.jit(k.scan)(keys, prm._replace(lam=lams[1]), jax.jit(k.init)(jax.random.key(0), prm._replace(lam=lams[1]), f0, clip.boxes[0]), rest)
@@ -281,3 +283,21 @@ def test_a_failing_source_yields_every_frame_before_the_failure(clip):
     assert [s.start for s in got] == [0, 1, 4] and sum(s.frames.shape[0] for s in got) == 7
     _, whole = track(jax.random.key(0), CFG, PRM, clip.frames[:7], clip.boxes[0])
     np.testing.assert_array_equal(np.concatenate([s.info.box for s in got]), whole.box)
+
+
+def test_run_sequence_times_include_a_slow_callback(clip):
+    # The next chunk runs while on_segment does; timing each chunk from the callback's end counted
+    # only what the callback did not hide (jaxsal demo printed 8821 FPS). Chunks are timed from the
+    # previous chunk's arrival, so a 0.3 s callback per segment bounds the rate.
+    from jaxsal.runner import run_sequence
+
+    seen = []
+
+    def slow(seg):
+        seen.append(seg.start)
+        time.sleep(0.3)
+
+    res = run_sequence(jax.random.key(0), CFG, PRM, clip.frames, clip.boxes[0], on_segment=slow)
+    assert len(seen) >= 3
+    assert float(np.sum(res.frame_times)) >= 0.3 * (len(seen) - 1) - 1e-3
+    assert res.fps <= (len(clip.frames) - 1) / (0.3 * (len(seen) - 2))

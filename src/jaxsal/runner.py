@@ -38,7 +38,8 @@ class RunResult(NamedTuple):
       boxes: ``(T, 4)`` float64 OTB ``x, y, w, h`` (frame 0 is the given box);
         ``(K, T, 4)`` for ``K`` targets.
       info: :class:`jaxsal.state.Info` as NumPy arrays, frame axis ``T``.
-      frame_times: ``(T,)`` seconds per frame (steady state; ``[0]`` is init).
+      frame_times: ``(T,)`` seconds per frame (steady state; ``[0]`` is init); with
+        ``on_segment``, its time is included (the tracker runs the next chunk meanwhile).
       compile_seconds: warm-up time beyond its steady-state share (the compile).
       fps: frames per second over frames ``1..T-1`` in steady state (per
         frame of video, all targets together).
@@ -128,9 +129,13 @@ def run_sequence(
         n = seg.frames.shape[0]
         times.append(np.full(n, (now - t0) / n))
         infos.append(info)
+        # The next chunk is already queued and runs while the callback does, so a chunk's time
+        # runs from the last one's arrival (callback included): with a slow callback the rate is
+        # the pipeline's, not the tracker's alone (timing from the callback's end counted only
+        # the part not hidden behind it: 8821 FPS for `jaxsal demo`).
+        t0 = now
         if on_segment is not None:
             on_segment(seg._replace(info=info))
-        t0 = time.perf_counter()
     info = jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=axis), *infos)
     times = np.concatenate(times)
     n_total = times.shape[0]

@@ -90,7 +90,8 @@ def cmd_demo(args) -> int:
     ev = metrics.evaluate(res.boxes, clip.boxes, res.frame_times)
     metrics.write_results(out, f"jaxsal-{args.mode}", "synthetic", res.boxes, res.frame_times)
     print(f"synthetic clip: {len(clip.frames)} frames {clip.frames.shape[2]}x{clip.frames.shape[1]}, mode {args.mode}, N={args.particles}")
-    print(f"AUC {ev['auc']:.3f}  P@20 {ev['precision_20']:.3f}  FPS {res.fps:.0f} (compile {res.compile_seconds:.1f}s)")
+    print(f"AUC {ev['auc']:.3f}  P@20 {ev['precision_20']:.3f}  FPS {res.fps:.0f} with the video drawn "
+          f"(compile {res.compile_seconds:.1f}s)")
     print(f"annotated video: {video}")
     return 0
 
