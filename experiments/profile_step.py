@@ -177,7 +177,7 @@ def write_md(res, path: Path):
     m = res["machine"]
     lines = [
         "# Where the default tracker's frame goes (issue 15)", "",
-        "Reproduce: `/work/main/.venv/bin/python experiments/profile_step.py`", "",
+        "Reproduce: `experiments/peers/.venv/bin/python experiments/profile_step.py` (the peers' environment has OpenCV's CSRT; with `.venv` the CSRT rows are left out)", "",
         f"{m['date']}: {m['cpu']}, {m['cores']} cores; Python {m['python']}, JAX {m['jax']}, NumPy {m['numpy']}; source {m['git']}. "
         f"Load average at start {[round(v, 2) for v in m['load_start']]}, at end {[round(v, 2) for v in m['load_end']]}; {m['seconds']:.0f} s.", "",
         f"DragonBaby's first {res['frames']} frames (resized for the other sizes), preset `full` at N = 256 unless named; "

@@ -68,13 +68,14 @@ def to_float_image(frame: ArrayLike) -> jax.Array:
 
 
 def channel_mean(rgb: ArrayLike) -> jax.Array:
-    """``(R + G + B) / 3`` of a float ``(..., 3)`` image: the mean over its last axis.
+    """``(R + G + B) / 3`` of a float ``(..., 3)`` image, as elementwise adds.
 
-    Written as elementwise adds, not ``jnp.mean(rgb, axis=-1)``: XLA:CPU's
-    reduction over a minor axis of 3 does not vectorise (a 640x360 frame took
-    12.6 ms against 0.12 ms). The adds are in the order XLA:CPU's reduction
-    takes, ``(R + B) + G``, then the division by 3, so the result is bit-identical
-    to ``jnp.mean`` there (``tests/test_color.py``).
+    For full frames: XLA:CPU does not vectorise ``jnp.mean(rgb, axis=-1)``'s
+    reduction over a minor axis of 3 (a 640x360 frame took 12.6 ms against
+    0.12 ms here). The adds are in the order a standalone ``jnp.mean`` takes
+    on XLA:CPU, ``(R + B) + G``, then the division (bit-identical there,
+    ``tests/test_color.py``); inside a larger program XLA may round the
+    reduction otherwise, so the two agree to round-off (1 ulp), not always bit for bit.
     """
     rgb = jnp.asarray(rgb)
     return ((rgb[..., 0] + rgb[..., 2]) + rgb[..., 1]) / jnp.asarray(3, rgb.dtype)
@@ -82,7 +83,7 @@ def channel_mean(rgb: ArrayLike) -> jax.Array:
 
 def intensity(frame: ArrayLike) -> jax.Array:
     """HSI intensity ``I = (R + G + B) / 3`` of an RGB image, ``float32`` in ``[0, 1]``."""
-    return channel_mean(to_float_image(frame))
+    return jnp.mean(to_float_image(frame), axis=-1)
 
 
 def rgb_to_hsi(frame: ArrayLike) -> jax.Array:

@@ -164,7 +164,7 @@ def _features(config: TrackerConfig, params: TrackerParams, frames: ArrayLike, p
 def _intensity(config: TrackerConfig, frame: ArrayLike) -> jax.Array:
     frame = jnp.asarray(frame)
     k = working_factor(frame.shape[0], frame.shape[1], config.long_side)
-    return channel_mean(downsample(frame, k))
+    return jnp.mean(downsample(frame, k), axis=-1)
 
 
 # --------------------------------------------------------------------------- init and step

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 from jax.typing import ArrayLike
 
-from jaxsal.color import channel_mean, rgb_to_hsi, to_float_image
+from jaxsal.color import rgb_to_hsi, to_float_image
 
 __all__ = [
     "SaliencyMaps",
@@ -246,7 +246,7 @@ def saliency_components(frames: jax.Array, prev_intensity: jax.Array | None, sig
     """
     k = working_factor(frames.shape[1], frames.shape[2], long_side)
     small = jax.vmap(lambda f: downsample(f, k))(frames)
-    inten = channel_mean(small)
+    inten = jnp.mean(small, axis=-1)
     if prev_intensity is None:  # no frame before: the first frame has no motion
         prev_intensity = inten[0]
     prev = jnp.concatenate([prev_intensity[None], inten[:-1]], axis=0)
@@ -352,6 +352,6 @@ def fused_saliency(
         if prev_frame.shape != frame.shape:
             raise ValueError(f"prev_frame shape {prev_frame.shape} differs from frame shape {frame.shape}")
         k = working_factor(frame.shape[0], frame.shape[1], long_side)
-        prev_i = channel_mean(downsample(prev_frame, k))
+        prev_i = jnp.mean(downsample(prev_frame, k), axis=-1)
     fused, _ = fused_saliency_batch(frame[None], prev_i, weights=weights, sigma=sigma, long_side=long_side)
     return fused[0]
