@@ -12,10 +12,10 @@ import shutil
 import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-_OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
-if _OWN_CACHE:
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxsal-tests-xla-")
-    os.environ["JAXSAL_TESTS_OWN_CACHE"] = os.environ["JAX_COMPILATION_CACHE_DIR"]
+# The process that makes the cache owns it; xdist workers and subprocesses inherit the variable.
+_OWN_CACHE = None
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    _OWN_CACHE = os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxsal-tests-xla-")
 # every program is worth caching here (the default skips those compiled in under a second)
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
@@ -26,10 +26,8 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 
 
 def pytest_unconfigure(config):
-    # The process that made the cache removes it (xdist workers inherit the variable, not the ownership).
-    own = os.environ.get("JAXSAL_TESTS_OWN_CACHE")
-    if _OWN_CACHE and own and not hasattr(config, "workerinput"):
-        shutil.rmtree(own, ignore_errors=True)
+    if _OWN_CACHE:
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)
 
 
 # The modules that take longest (subprocess sweeps, full-mode compiles) go first, so that

@@ -133,8 +133,8 @@ def test_saturation_on_a_bin_edge_bins_exactly():
 
 @pytest.mark.parametrize("shape", [(48, 64, 3), (3, 24, 40, 3)])
 def test_channel_mean_is_jnp_mean(shape):
-    # channel_mean replaces jnp.mean(rgb, axis=-1) for speed; it must give the same bits
-    # (the tracker's results were measured with the reduction), and (R + G + B) / 3 to round-off.
+    # channel_mean replaces jnp.mean(rgb, axis=-1) for speed; standalone on XLA:CPU it gives the same
+    # bits (inside a larger program XLA may round the mean otherwise), and (R + G + B) / 3 to round-off.
     rng = np.random.default_rng(3)
     for x in (rng.random(shape, dtype=np.float32), to_float_image(rng.integers(0, 256, shape, dtype=np.uint8))):
         x = jnp.asarray(x)

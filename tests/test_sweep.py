@@ -103,9 +103,9 @@ def test_sharded_over_one_two_or_four_devices_is_bit_identical(four_devices):
 
 
 def test_the_correlation_template_agrees_across_device_counts_to_round_off(four_devices):
-    # Known limit: the template's FFTs (jnp.fft.rfft2 / irfft2 on XLA's CPU backend) round differently in
-    # the 4-device program than in the 1-device one (measured: up to 2e-4 px over 10 frames), so with
-    # cf_size > 0 sweeps agree across device counts to round-off, not bit for bit.
+    # Known limit: with the template, XLA's CPU backend rounds the 4-device program differently from the
+    # 1-device one (measured: up to 2e-4 px over 10 frames; its FFTs are part of the cause, not all of it),
+    # so with cf_size > 0 sweeps agree across device counts to round-off, not bit for bit.
     sharded, single = four_devices[3]
     assert sharded.shape == (8, 10, 4) and np.all(np.isfinite(sharded))
     np.testing.assert_allclose(sharded, single, rtol=0, atol=1e-2)

@@ -83,7 +83,8 @@ def channel_mean(rgb: ArrayLike) -> jax.Array:
 
 def intensity(frame: ArrayLike) -> jax.Array:
     """HSI intensity ``I = (R + G + B) / 3`` of an RGB image, ``float32`` in ``[0, 1]``."""
-    return jnp.mean(to_float_image(frame), axis=-1)
+    rgb = to_float_image(frame)
+    return jnp.mean(rgb, axis=-1)
 
 
 def rgb_to_hsi(frame: ArrayLike) -> jax.Array:
