@@ -337,6 +337,7 @@ def score_boxes(
     svm_state: svm.SVMState | None,
     alpha: jax.Array | None = None,
     cf: tuple[jax.Array, jax.Array] | None = None,
+    alpha_from: int | None = None,
 ) -> tuple[Scores, jax.Array]:
     """Log-likelihood of each box under every cue the config switches on.
 
@@ -347,6 +348,10 @@ def score_boxes(
       alpha: eq. 10's ``alpha_t``; ``None`` computes it from these boxes (the
         particle set). Other boxes (candidates, the estimate) reuse the particles'.
       cf: this frame's :func:`correlation_response` (``None``: no template term).
+      alpha_from: with ``alpha=None``, compute it from the first ``alpha_from``
+        boxes only (static; ``None``: all), so that the particles and other
+        boxes (the re-detection candidates) are scored in one batch, one pass
+        of each histogram, with the particles' ``alpha_t``.
 
     Returns:
       ``(scores, alpha)``.
@@ -355,7 +360,7 @@ def score_boxes(
     rho_c = _color_distance(feats, models)
     rho_s = bhattacharyya_distance(feats.saliency, models.saliency[None])
     if alpha is None:
-        alpha = alpha_for(config, params, rho_c, rho_s)
+        alpha = alpha_for(config, params, rho_c[:alpha_from], rho_s[:alpha_from])
     loglik = particle.likelihood(rho_c, rho_s, alpha, params.lam, params.lam if config.single_lambda else params.lam_saliency)
     zeros = jnp.zeros_like(loglik)
     if feats.ring is not None:

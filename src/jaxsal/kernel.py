@@ -181,11 +181,15 @@ def _svm_boxes(box: jax.Array, neg_distance: jax.Array) -> tuple[jax.Array, jax.
     return jnp.concatenate([centres, sizes], axis=-1), labels
 
 
-def _learn(config, params, maps, svm_state, box, learn, n_iter):
-    """§3 (6): add this frame's samples around ``box`` (if ``learn``), retrain, Step 3 bookkeeping."""
+def _learn(config, params, maps, svm_state, box, learn, n_iter, feats: appearance.BoxFeatures | None = None):
+    """§3 (6): add this frame's samples around ``box`` (if ``learn``), retrain, Step 3 bookkeeping.
+
+    ``feats``: the :class:`~jaxsal.appearance.BoxFeatures` of ``_svm_boxes(box, ...)`` where the
+    caller has them (the step scores them in one batch with the estimate); computed here otherwise."""
     sp = appearance.svm_params(params)
     boxes, labels = _svm_boxes(box, params.neg_distance)
-    feats = appearance.box_features(config, maps, boxes)
+    if feats is None:
+        feats = appearance.box_features(config, maps, boxes)
     inside = jnp.sum(feats.color, axis=-1) > 0  # samples wholly outside the frame teach nothing
     mask = inside & learn
     new = svm.add_samples(svm_state, appearance.svm_features(feats, params), labels, sp, kernel="rbf", mask=mask)
@@ -253,24 +257,28 @@ def _step(config: TrackerConfig, frame_hw, key: jax.Array, params: TrackerParams
     x = particle.clip_states(x, height, width)
     x_prev = state.particles
 
-    # (3), (5) eq. 10 (+ ring, + ASVM) weights of the particles
+    # (3), (5) eq. 10 (+ ring, + ASVM) weights of the particles; with re-detection (4), the candidates
+    # on the saliency peaks are scored in the same batch (one pass of each histogram), at the particles' alpha.
+    n = config.n_particles
     cf = appearance.correlation_response(config, params, maps, state.models, state.box)
-    sc, alpha = appearance.score_boxes(config, params, maps, particle.boxes_from_states(x), state.models, state.svm, cf=cf)
-    log_w = state.log_weights + sc.loglik
-    injected = jnp.zeros((config.n_particles,), bool)
+    boxes = particle.boxes_from_states(x)
+    if config.redetect_candidates:
+        cand, valid = redetect.candidate_boxes(maps.saliency, config.redetect_candidates, maps.saliency_factor, state.box[2:])
+        boxes = jnp.concatenate([boxes, cand])
+    scores, alpha = appearance.score_boxes(config, params, maps, boxes, state.models, state.svm, cf=cf, alpha_from=n)
+    log_w = state.log_weights + scores.loglik[:n]
+    injected = jnp.zeros((n,), bool)
 
     # (4) salient regions replace the weakest particles
     if config.redetect_candidates:
         k = config.redetect_candidates
-        cand, valid = redetect.candidate_boxes(maps.saliency, k, maps.saliency_factor, state.box[2:])
-        cs, _ = appearance.score_boxes(config, params, maps, cand, state.models, state.svm, alpha, cf=cf)
-        prior = jax.nn.logsumexp(state.log_weights) - jnp.log(jnp.float32(config.n_particles))
-        cand_ll = prior + cs.loglik
+        prior = jax.nn.logsumexp(state.log_weights) - jnp.log(jnp.float32(n))
+        cand_ll = prior + scores.loglik[n:]
         verified = cand_ll > jnp.max(log_w) + params.redetect_margin  # beats the best particle by the margin
         cand_lw = jnp.where(valid & verified & (state.confidence < params.redetect_below), cand_ll, -jnp.inf)
         _, weakest = lax.top_k(-log_w, k)
         take = cand_lw > log_w[weakest]
-        slots = jnp.where(take, weakest, config.n_particles)  # out of range: dropped
+        slots = jnp.where(take, weakest, n)  # out of range: dropped
         cstates = particle.clip_states(particle.states_from_boxes(cand), height, width)
         x = x.at[slots].set(cstates, mode="drop")
         x_prev = x_prev.at[slots].set(cstates, mode="drop")  # a jump has no velocity
@@ -288,9 +296,13 @@ def _step(config: TrackerConfig, frame_hw, key: jax.Array, params: TrackerParams
         est = jnp.concatenate([est[:2], est[2:] * jnp.exp(shift)])
         x = x.at[:, 2:].add(shift)
 
-    # Models and confidence at the estimate.
-    es, _ = appearance.score_boxes(config, params, maps, est[None], state.models, state.svm, alpha, cf=cf)
-    es = jax.tree_util.tree_map(lambda a: a[0], es)
+    # Models and confidence at the estimate; with an ASVM, its 12 learning boxes around the estimate
+    # are scored in the same batch (one pass of each histogram).
+    est_boxes = est[None]
+    if state.svm is not None:
+        est_boxes = jnp.concatenate([est_boxes, _svm_boxes(est, params.neg_distance)[0]])
+    scored, _ = appearance.score_boxes(config, params, maps, est_boxes, state.models, state.svm, alpha, cf=cf)
+    es = jax.tree_util.tree_map(lambda a: a[0], scored)
     confidence = _confidence(config, params, es, alpha, state.svm is not None)
     tracking = confidence >= params.lost_below
     good = (es.rho_color <= params.update_max_rho) & tracking
@@ -300,7 +312,8 @@ def _step(config: TrackerConfig, frame_hw, key: jax.Array, params: TrackerParams
     svm_state, learned = state.svm, jnp.bool_(False)
     if state.svm is not None:
         learned = confidence >= params.learn_min_conf
-        svm_state = _learn(config, params, maps, state.svm, est, learned, config.svm_iters)
+        learn_feats = jax.tree_util.tree_map(lambda a: a[1:], scored.features)
+        svm_state = _learn(config, params, maps, state.svm, est, learned, config.svm_iters, learn_feats)
 
     # (7) keep high-weight particles: systematic resampling when the ESS is low
     n_eff = particle.ess(log_w)
