@@ -243,8 +243,10 @@ def child_steady(video: str, mode: str, n: int) -> dict:
     seq = datasets.video_file(video, "1,1,200,150", count_frames=False)
     arr = np.concatenate(list(itertools.islice(frames.iter_chunks(seq, CHUNK), -(-n // CHUNK))))[:n]
     config, params = presets.preset(mode)
+    config = config.replace(chunk=frames.chunk_for(*arr.shape[1:3], config.chunk))  # the chunk `jaxsal track` picks
     res = run_sequence(jax.random.key(0), config, params, arr, seq.init_box)
-    return {"frames": n, "steady_fps": round(res.fps, 1), "compile_s": round(res.compile_seconds, 2)}
+    return {"frames": n, "steady_fps": round(res.fps, 1), "compile_s": round(res.compile_seconds, 2),
+            "chunk": config.chunk}
 
 
 def bench_track_cli(video: Path, mode: str, steady_frames: int = 320) -> dict:
@@ -252,7 +254,7 @@ def bench_track_cli(video: Path, mode: str, steady_frames: int = 320) -> dict:
     out = _in_child("track", str(video), mode)
     steady = _in_child("steady", str(video), mode, str(steady_frames))
     ideal = out["frames"] / steady["steady_fps"]
-    out.update(mode=mode, steady_fps=steady["steady_fps"], ideal_s=round(ideal, 2),
+    out.update(mode=mode, steady_fps=steady["steady_fps"], chunk=steady["chunk"], ideal_s=round(ideal, 2),
                over_ideal=round((out["wall_s"] - out["compile_s"]) / ideal - 1, 4))
     return out
 
@@ -339,10 +341,13 @@ def write_report(res: dict, out: Path) -> None:
     if res.get("track"):
         md += ["", f"## `jaxsal track` end to end (mode {res['track'][0]['mode']}, N = 256)", "",
                "Each run in a fresh process: the user's command on the generated 1280x720 video, frames decoded in the "
-               "background while the tracker runs, boxes written at the end; *steady FPS*: the same tracker on the "
-               "video's first frames held in memory (no decoding); *ideal*: frames / steady FPS.", ""]
-        md += _table(res["track"], [("frames", "frames"), ("wall s", "wall_s"), ("compile s", "compile_s"),
-                                    ("steady FPS", "steady_fps"), ("ideal s", "ideal_s"), ("over ideal", "over_ideal"),
+               "background while the tracker runs, boxes written at the end (*wall* from the command's start, "
+               "JAX's import included); *reported FPS*: the tracker's rate that `jaxsal track` prints (frames "
+               "decoded beside it); *steady FPS*: the same tracker (same chunk) on the video's first frames held in "
+               "memory (no decoding); *ideal*: frames / steady FPS; *over ideal*: (wall - compile) / ideal - 1.", ""]
+        md += _table(res["track"], [("frames", "frames"), ("chunk", "chunk"), ("wall s", "wall_s"), ("compile s", "compile_s"),
+                                    ("reported FPS", "reported_fps"), ("steady FPS", "steady_fps"), ("ideal s", "ideal_s"),
+                                    ("over ideal", "over_ideal"),
                                     ("peak RSS MiB", "peak_rss_mib")])
     md += ["", "## Targets", ""]
     md += [f"- {t['what']}: {t['measured']} — **{'met' if t['met'] else 'not met'}**" for t in res["targets"]]

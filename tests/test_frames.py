@@ -5,6 +5,7 @@ import datetime
 import gc
 import os
 import re
+import sys
 import threading
 import time
 
@@ -498,3 +499,38 @@ def test_docstring_examples():
 
     result = doctest.testmod(fr, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
     assert result.failed == 0 and result.attempted > 0
+
+
+# ------------------------------------------------------------------ chunk size and the decoder's priority
+def test_chunk_for_follows_the_frame_size():
+    assert fr.chunk_for(360, 640) == 32 and fr.chunk_for(240, 320) == 32
+    assert fr.chunk_for(720, 1280) == 8
+    assert fr.chunk_for(1080, 1920) == 3
+    assert fr.chunk_for(48, 64, 4) == 4  # never more than asked
+    assert fr.chunk_for(5000, 8000) == 1  # never less than one frame
+    with pytest.raises(ValueError, match="positive"):
+        fr.chunk_for(0, 640)
+
+
+def _priority() -> int:
+    return os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread scheduling priority is Linux's")
+def test_decoding_runs_at_the_lowest_priority_and_the_caller_keeps_its_own(tmp_path, monkeypatch):
+    seen = []
+    decode = fr.decode_image
+
+    def spy(path):
+        seen.append(_priority())
+        return decode(path)
+
+    monkeypatch.setattr(fr, "decode_image", spy)
+    mine = _priority()
+    seq = _folder(tmp_path / "f", 5)
+    assert sum(len(c) for c in fr.iter_chunks(seq, 2, workers=2)) == 5
+    assert seen == [19] * 5  # the pool's threads inherit the stream thread's priority
+    assert _priority() == mine
+    seen.clear()
+    assert sum(len(c) for c in fr.iter_chunks(seq, 2, prefetch=0)) == 5  # decoded in the caller's thread
+    assert seen == [mine] * 5

@@ -70,10 +70,12 @@ try:
 except ImportError:  # not POSIX: no inter-process lock, the after-write eviction still bounds the total
     fcntl = None
 
-__all__ = ["iter_chunks", "as_chunks", "decode_image", "default_workers", "cached_frames", "CacheEntry",
+__all__ = ["iter_chunks", "as_chunks", "chunk_for", "CHUNK_PIXELS", "decode_image", "default_workers", "cached_frames", "CacheEntry",
            "cache_info", "cache_clear", "cache_limit", "DEFAULT_CACHE_MAX"]
 
 DEFAULT_CACHE_MAX = 4 * 2**30
+# Pixels of one chunk of frames whose features are computed together: 32 frames of 640x360.
+CHUNK_PIXELS = 32 * 640 * 360
 _CACHE_VERSION = 2
 _ABANDONED_S = 3600.0  # a temporary file unwritten this long belongs to a dead process
 _ENTRY_RE = re.compile(r"^(?P<name>.+)-[0-9a-f]{24}\.npy$")
@@ -207,6 +209,26 @@ def _decoded_chunks(seq: Sequence, chunk: int, start: int, workers: int,
 
 
 # ----------------------------------------------------------------- streaming
+def chunk_for(height: int, width: int, max_chunk: int = 32) -> int:
+    """Frames per chunk for ``height x width`` frames: as many as fit :data:`CHUNK_PIXELS`, 1 to ``max_chunk``.
+
+    A chunk's features (full-resolution colour bins and intensity, and the
+    compiled program's temporaries) take about 11 bytes per pixel of every frame
+    in it, and a stream holds a few chunks of frames: 340 MiB of temporaries for
+    32 frames of 1280x720. Tracking results do not depend on the chunk (every
+    frame has its own key), and on 1280x720 frames chunks of 8 ran as fast as
+    chunks of 32 (experiments/results/bench_stream.md).
+
+    Example:
+        >>> from jaxsal.frames import chunk_for
+        >>> chunk_for(360, 640), chunk_for(720, 1280), chunk_for(2160, 3840)
+        (32, 8, 1)
+    """
+    if height < 1 or width < 1 or max_chunk < 1:
+        raise ValueError(f"chunk_for needs a positive frame size and max_chunk, got {height}x{width}, {max_chunk}")
+    return max(1, min(int(max_chunk), CHUNK_PIXELS // (int(height) * int(width))))
+
+
 def default_workers() -> int:
     """Image-decoding threads of a stream: ``min(8, cpus - 1)``, at least 1.
 
@@ -268,6 +290,21 @@ def iter_chunks(seq: Sequence, chunk: int, *, prefetch: int = 2, start: int = 0,
     return source() if prefetch == 0 else _background(source, prefetch)
 
 
+def _lower_priority() -> None:
+    """Lowers the calling thread's scheduling priority to the lowest (Linux: ``nice`` 19 for this
+    thread and the threads it starts, i.e. the decoding pool and FFmpeg's).
+
+    A stream's decoder is meant to fill the cores' idle time beside the tracker, not to take
+    time from it: at equal priority, decoding 720p video beside the 2-core tracker slowed the
+    tracker by ~19 % (43 -> 35 FPS), and the queue never ran dry either way. Where the
+    platform has no per-thread priority, nothing changes."""
+    if sys.platform.startswith("linux") and hasattr(os, "setpriority"):
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+        except OSError:  # not permitted (seccomp): decode at the caller's priority
+            pass
+
+
 def _background(make_source: Callable[[], Iterator[np.ndarray]], prefetch: int) -> Iterator[np.ndarray]:
     """Runs ``make_source()`` in a thread at most ``prefetch`` items ahead; the thread starts on the first ``next``."""
     q: queue.Queue = queue.Queue(maxsize=prefetch)
@@ -285,6 +322,7 @@ def _background(make_source: Callable[[], Iterator[np.ndarray]], prefetch: int) 
     def run():
         src = None
         try:
+            _lower_priority()
             src = make_source()
             for c in src:
                 if not put((_CHUNK, c)):

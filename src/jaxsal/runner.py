@@ -14,7 +14,11 @@ written, and video frames drawn, while the footage is still being decoded.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import functools
 import itertools
+import sys
 import time
 from collections.abc import Callable, Iterable
 from typing import NamedTuple
@@ -28,7 +32,7 @@ from jaxsal.params import TrackerParams
 from jaxsal.state import Info
 from jaxsal.tracker import Segment, track_chunks
 
-__all__ = ["RunResult", "run_sequence"]
+__all__ = ["RunResult", "run_sequence", "release_memory"]
 
 
 class RunResult(NamedTuple):
@@ -50,6 +54,29 @@ class RunResult(NamedTuple):
     frame_times: np.ndarray
     compile_seconds: float
     fps: float
+
+
+@functools.cache
+def _malloc_trim():
+    """glibc's ``malloc_trim``, or ``None`` (another C library or platform)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return libc.malloc_trim
+    except (OSError, AttributeError):
+        return None
+
+
+def release_memory() -> None:
+    """Hands the heap's free pages back to the operating system (glibc ``malloc_trim(0)``; elsewhere nothing).
+
+    XLA's compiler allocates hundreds of MiB while it compiles and frees them, but glibc keeps
+    the freed pages: for ``full`` on 1280x720 frames the process held 892 MiB after compiling and
+    565 MiB after this (experiments/results/bench_stream.md). Called once after the warm-up."""
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
 
 
 def _raise(error: BaseException):
@@ -121,6 +148,8 @@ def run_sequence(
         for seg in track_chunks(key, config, params, head, box):
             jax.block_until_ready(seg.info)
         warm = time.perf_counter() - t0
+        del head, seg  # a chunk of frames not to hold through the run
+        release_memory()  # the compiler's transient memory, before the run's own
     infos, times = [], []
     t0 = time.perf_counter()
     for seg in track_chunks(key, config, params, frames, box):

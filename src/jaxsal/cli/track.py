@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 from pathlib import Path
 
 import numpy as np
@@ -98,6 +97,7 @@ def cmd_demo(args) -> int:
 
 def cmd_track(args) -> int:
     import contextlib
+    import dataclasses
 
     import jax
 
@@ -115,9 +115,14 @@ def cmd_track(args) -> int:
             writable(flag, Path(path).parent)  # fail before the work, not after it
     # Frames are decoded in a background thread, chunk by chunk, while the tracker runs:
     # memory does not grow with the length of the footage, and nothing is written to disk.
-    stream = frames_mod.iter_chunks(seq, 32)
-    first = next(stream)
-    height, width = first.shape[1:3]
+    # The first frame gives the size: the boxes are checked on it before any work, and the
+    # chunk (frames whose features are computed together) follows it, so that memory stays
+    # bounded on large frames too.
+    probe = frames_mod.iter_chunks(seq, 1, prefetch=0)
+    try:
+        height, width = next(probe).shape[1:3]
+    finally:
+        probe.close()
     boxes = np.stack([np.asarray(b, np.float64) for b in inits]) if len(inits) > 1 else seq.init_box
     for i, b in enumerate(boxes if len(inits) > 1 else [boxes]):
         try:
@@ -128,6 +133,8 @@ def cmd_track(args) -> int:
     k = len(inits) if len(inits) > 1 else 1
     # Only the annotated video needs the particles (T x N x 5 floats): record them just then.
     config, params = config_params(args, record_particles=bool(args.video), chosen=chosen)
+    config = dataclasses.replace(config, chunk=frames_mod.chunk_for(height, width, config.chunk))
+    stream = frames_mod.iter_chunks(seq, config.chunk)
     done: list = []  # boxes of every segment tracked, (k, n, 4) each: written even if a later frame fails
 
     def keep(seg):
@@ -153,7 +160,7 @@ def cmd_track(args) -> int:
             write = stack.enter_context(video_writer(args.video, width, height, fps=25))
             hooks.append(Annotator(write, seq.groundtruth if k == 1 else None))
         try:
-            res = run_sequence(jax.random.key(args.seed), config, params, itertools.chain([first], stream), boxes,
+            res = run_sequence(jax.random.key(args.seed), config, params, stream, boxes,
                                on_segment=lambda seg: [h(seg) for h in hooks])
         except (datasets.DataError, ValueError) as exc:
             paths = save_boxes()
