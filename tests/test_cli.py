@@ -315,3 +315,34 @@ def test_cache_command(seq_dir, tmp_path, capsys, monkeypatch):
     assert main(["cache"]) == 0 and "0 entries" in capsys.readouterr().out
     assert main(["cache", "--older-than", "3"]) == 2
     _one_line_error(capsys, "--older-than needs --clear")
+
+
+def test_compile_cache_is_bounded_and_can_be_turned_off(tmp_path, monkeypatch):
+    import jax
+
+    from jaxsal.cli.common import enable_compile_cache
+    from jaxsal.datasets import DataError
+    from jaxsal.frames import DEFAULT_COMPILE_CACHE_MAX
+
+    names = ("jax_compilation_cache_dir", "jax_compilation_cache_max_size", "jax_persistent_cache_min_compile_time_secs")
+    before = {n: getattr(jax.config, n) for n in names}
+    try:
+        monkeypatch.setenv("JAXSAL_JAX_CACHE", str(tmp_path / "xla"))
+        monkeypatch.delenv("JAXSAL_JAX_CACHE_MAX", raising=False)
+        enable_compile_cache()
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "xla")
+        assert jax.config.jax_compilation_cache_max_size == DEFAULT_COMPILE_CACHE_MAX == 2**30
+        monkeypatch.setenv("JAXSAL_JAX_CACHE_MAX", "200M")
+        enable_compile_cache()
+        assert jax.config.jax_compilation_cache_max_size == 200 * 2**20
+        jax.config.update("jax_compilation_cache_dir", before["jax_compilation_cache_dir"])
+        monkeypatch.setenv("JAXSAL_JAX_CACHE", str(tmp_path / "other"))
+        monkeypatch.setenv("JAXSAL_JAX_CACHE_MAX", "0")  # none kept: the cache is left as it was
+        enable_compile_cache()
+        assert jax.config.jax_compilation_cache_dir == before["jax_compilation_cache_dir"]
+        monkeypatch.setenv("JAXSAL_JAX_CACHE_MAX", "lots")
+        with pytest.raises(DataError, match="JAXSAL_JAX_CACHE_MAX: cannot read 'lots'"):
+            enable_compile_cache()
+    finally:
+        for n, v in before.items():
+            jax.config.update(n, v)

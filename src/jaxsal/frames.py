@@ -71,9 +71,11 @@ except ImportError:  # not POSIX: no inter-process lock, the after-write evictio
     fcntl = None
 
 __all__ = ["iter_chunks", "as_chunks", "chunk_for", "CHUNK_PIXELS", "decode_image", "default_workers", "cached_frames", "CacheEntry",
-           "cache_info", "cache_clear", "cache_limit", "DEFAULT_CACHE_MAX"]
+           "cache_info", "cache_clear", "cache_limit", "compile_cache_limit", "DEFAULT_CACHE_MAX",
+           "DEFAULT_COMPILE_CACHE_MAX"]
 
 DEFAULT_CACHE_MAX = 4 * 2**30
+DEFAULT_COMPILE_CACHE_MAX = 2**30
 # Pixels of one chunk of frames whose features are computed together: 32 frames of 640x360.
 CHUNK_PIXELS = 32 * 640 * 360
 _CACHE_VERSION = 2
@@ -535,12 +537,23 @@ def cache_limit() -> int:
     or ``T`` (powers of 1024; ``2G``, ``500M``, ``1.5GiB``); ``0`` turns the
     cache off. :class:`DataError` for anything else.
     """
-    raw = os.environ.get("JAXSAL_CACHE_MAX", "").strip()
+    return _env_size("JAXSAL_CACHE_MAX", DEFAULT_CACHE_MAX)
+
+
+def compile_cache_limit() -> int:
+    """The size limit in bytes of the compiled programs the command line keeps in ``cache_root()/xla``
+    (JAX's persistent compilation cache, least recently used programs evicted by JAX):
+    ``$JAXSAL_JAX_CACHE_MAX`` (read as :func:`cache_limit` reads its variable) or 1 GiB; ``0``: none kept."""
+    return _env_size("JAXSAL_JAX_CACHE_MAX", DEFAULT_COMPILE_CACHE_MAX)
+
+
+def _env_size(name: str, default: int) -> int:
+    raw = os.environ.get(name, "").strip()
     if not raw:
-        return DEFAULT_CACHE_MAX
+        return default
     m = _SIZE_RE.match(raw)
     if m is None:
-        raise DataError(f"JAXSAL_CACHE_MAX: cannot read {raw!r} as a size (bytes, or e.g. 4G, 500M; 0 = no cache)")
+        raise DataError(f"{name}: cannot read {raw!r} as a size (bytes, or e.g. 4G, 500M; 0 = no cache)")
     return int(float(m.group(1)) * 1024 ** " kmgt".index(m.group(2).lower() or " "))
 
 

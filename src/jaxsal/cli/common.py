@@ -281,13 +281,20 @@ def params_record(args, mode: str, params, chosen: ParamChoice | None) -> dict:
 
 def enable_compile_cache(every: bool = False):
     """JAX's persistent compilation cache, so a second run of the same shapes compiles nothing
-    (``every``: cache even programs that compile in under a second, as a sweep wants)."""
+    (``every``: cache even programs that compile in under a second, as a sweep wants). It holds
+    compiled programs only (a few MiB each, never frames), within :func:`jaxsal.frames.compile_cache_limit`
+    (``$JAXSAL_JAX_CACHE_MAX``, default 1 GiB, least recently used evicted; ``0``: no cache)."""
     import jax
 
     from jaxsal.datasets import cache_root
+    from jaxsal.frames import compile_cache_limit
 
+    limit = compile_cache_limit()
+    if limit == 0:
+        return
     path = os.environ.get("JAXSAL_JAX_CACHE") or str(cache_root() / "xla")
     jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_compilation_cache_max_size", limit)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0 if every else 1.0)
 
 
