@@ -329,7 +329,13 @@ def test_compile_cache_is_bounded_and_can_be_turned_off(tmp_path, monkeypatch):
     try:
         monkeypatch.setenv("JAXSAL_JAX_CACHE", str(tmp_path / "xla"))
         monkeypatch.delenv("JAXSAL_JAX_CACHE_MAX", raising=False)
+        (tmp_path / "xla").mkdir()
+        old = tmp_path / "xla" / "jit_f-0123abcd-cache"  # an entry written without a bound: no access time
+        old.write_bytes(b"program")
         enable_compile_cache()
+        # JAX's bounded cache reads every entry's access time; the old entry gets its modification time
+        atime = tmp_path / "xla" / "jit_f-0123abcd-atime"
+        assert int.from_bytes(atime.read_bytes(), "little") == old.stat().st_mtime_ns
         assert jax.config.jax_compilation_cache_dir == str(tmp_path / "xla")
         assert jax.config.jax_compilation_cache_max_size == DEFAULT_COMPILE_CACHE_MAX == 2**30
         monkeypatch.setenv("JAXSAL_JAX_CACHE_MAX", "200M")

@@ -8,6 +8,7 @@ line or flag, and exit status 2 (:class:`CLIError`, or a
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 from pathlib import Path
 
@@ -293,9 +294,24 @@ def enable_compile_cache(every: bool = False):
     if limit == 0:
         return
     path = os.environ.get("JAXSAL_JAX_CACHE") or str(cache_root() / "xla")
+    _give_access_times(Path(path))
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_compilation_cache_max_size", limit)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0 if every else 1.0)
+
+
+def _give_access_times(path: Path) -> None:
+    """Gives every entry of a compilation cache written without a size bound (jaxsal < 0.3, or JAX's
+    own default) the access-time file that JAX's bounded cache reads for every entry: without one,
+    JAX 0.10 fails to write any new entry (``FileNotFoundError`` for ``<key>-atime``). The file holds
+    the entry's modification time (nanoseconds, 8 bytes little-endian), as JAX writes it."""
+    if not path.is_dir():
+        return
+    for entry in path.glob("*-cache"):
+        atime = entry.with_name(entry.name.removesuffix("-cache") + "-atime")
+        if not atime.exists():
+            with contextlib.suppress(OSError):  # removed meanwhile, or a read-only cache: JAX copes
+                atime.write_bytes(entry.stat().st_mtime_ns.to_bytes(8, "little"))
 
 
 def write_boxes(path, boxes):
