@@ -1,4 +1,4 @@
-"""Benchmark of evaluation sweeps (GitHub issue 6): configuration-frames per second.
+"""Benchmark of evaluation sweeps (issues 6 and 15): configuration-frames per second.
 
 On a real sequence (default: OTB Couple, 320x240, the first 65 frames = init +
 two 32-frame chunks) with the default ``full`` tracker (N = 256):
@@ -10,13 +10,12 @@ two 32-frame chunks) with the default ``full`` tracker (N = 256):
   :func:`jaxsal.tracker.track` in the same process (warmed up first, so no
   compile is timed), the total over all ``P``;
 * ratio = sequential time / batched time (= the throughput ratio);
-* memory: the process's peak RSS (each ``P`` runs in its own process) and XLA's
-  ``memory_analysis()`` of the compiled step program (arguments + outputs +
-  temporaries);
+* memory: the process's peak RSS (each ``P`` runs in its own process);
 * the ``P = 64`` sweep on 4 forced CPU devices
   (``--xla_force_host_platform_device_count=4``) vs 1, each in its own process.
 
-Target (issue 6, this 2-core CPU): at P = 64, >= 5x the sequential throughput.
+Targets on this 2-core CPU: issue 6, at P = 64, >= 5x the sequential throughput; issue 15,
+>= 1,000 configuration-frames/s at P = 64 with the default tracker, peak RSS at P = 64 and 256.
 
     /work/main/.venv/bin/python experiments/bench_sweep.py [--quick]
 
@@ -49,7 +48,7 @@ def _configs(p: int, seed: int = 0) -> list[dict]:
     return [
         {
             "lam": float(rng.uniform(8, 30)),
-            "gamma": float(rng.uniform(0, 4)),
+            "svm_gamma": float(rng.uniform(0.5, 4)),
             "sigma_pos": float(rng.uniform(0.1, 0.35)),
             "update_rate": float(rng.uniform(0.02, 0.2)),
         }
@@ -62,43 +61,36 @@ def child(args) -> dict:
     import jax
     import numpy as np
 
-    from jaxsal import datasets, sweep
-    from jaxsal.config import TrackerParams, config_for
+    from jaxsal import datasets, presets, sweep
     from jaxsal.tracker import track
 
     seq = next(s for s in datasets.list_sequences(DATA) if s.name == args.sequence)
     frames = np.asarray(datasets.load_frames(seq)[: args.frames])
     box = seq.init_box
-    config = config_for("full", n_particles=args.particles)
+    config, base = presets.preset("full", n_particles=args.particles)
     rows = _configs(args.p)
-    params = sweep.stack_params(rows)
+    params = sweep.stack_params(rows, base)
     key = jax.random.key(0)
-    out = {"p": args.p, "devices": len(jax.devices()), "frames": int(frames.shape[0]), "sequence": seq.name,
+    n_dev = len(jax.devices())
+    block = max(1, args.p // n_dev)  # every device one block of settings per call
+    out = {"p": args.p, "devices": n_dev, "block": block, "frames": int(frames.shape[0]), "sequence": seq.name,
            "frame_size": f"{frames.shape[2]}x{frames.shape[1]}"}
 
-    stats = sweep.SweepStats()
+    programs = sweep.Programs()
     t0 = time.perf_counter()
-    sweep.sweep_sequence(key, config, params, frames, box, batch=args.p, stats=stats)
+    sweep.sweep_sequence(key, config, params, frames, box, block=block, programs=programs)
     out["batched_first_call_s"] = time.perf_counter() - t0
-    out["compile_s"] = stats.compile_seconds
+    out["compile_s"] = programs.stats.compile_seconds
     times = []
     for _ in range(args.reps):
         t0 = time.perf_counter()
-        boxes = sweep.sweep_sequence(key, config, params, frames, box, batch=args.p)
+        boxes = sweep.sweep_sequence(key, config, params, frames, box, block=block, programs=programs)
         times.append(time.perf_counter() - t0)
     out["batched_s"] = float(np.median(times))
     out["batched_all_s"] = times
-    steps = [v for k, v in sweep._PROGRAMS.items() if k[0] == "steps"]
-    if steps:
-        try:
-            ma = steps[0].memory_analysis()
-            out["xla_step_bytes"] = int(ma.argument_size_in_bytes + ma.output_size_in_bytes + ma.temp_size_in_bytes)
-        except (AttributeError, RuntimeError, NotImplementedError) as exc:  # best effort on some backends
-            out["xla_step_bytes_error"] = repr(exc)
     n_cf = args.p * (frames.shape[0] - 1)
     out["batched_cfps"] = n_cf / out["batched_s"]
     if args.sequential:
-        base = TrackerParams()
         jax.block_until_ready(track(key, config, base._replace(**rows[0]), frames, box)[1])  # compile
         t0 = time.perf_counter()
         seq_boxes = []
@@ -180,53 +172,61 @@ def report(result: dict, out_dir: Path) -> None:
     p_dev = dev[0]["p"]
     r0 = rows[0]
     lines = [
-        "# Sweep benchmark (issue 6)",
+        "# Sweep benchmark (issues 6 and 15)",
         "",
         (f"`python experiments/bench_sweep.py` on {meta['machine']}, Python {meta['python']}, jax {meta['jax']}, "
-         f"source {meta['source']}, {meta['date']}; load average {load0[0]:.2f} at the start, {load1[0]:.2f} at the end."),
+         f"source {meta['source']}, {meta['date']}; load average {load0[0]:.2f} at the start, {load1[0]:.2f} at the end; "
+         f"{meta['wall_s']:.0f} s in all."),
         "",
-        (f"Sequence {r0['sequence']} ({r0['frame_size']}), first {r0['frames']} frames, mode `full`, N = {args.particles}; "
-         "configurations drawn around the defaults (lam, gamma, sigma_pos, update_rate). "
-         "Batched = `jaxsal.sweep.sweep_sequence` (one compiled call per chunk for all P, features once); "
-         "sequential = the same P through `jaxsal.tracker.track` one after another in the same process, after a warm-up. "
-         f"Batched time is the median of {args.reps} calls after the compiling one. Each P runs in its own process (peak RSS)."),
+        (f"Sequence {r0['sequence']} ({r0['frame_size']}), first {r0['frames']} frames, the default preset `full`, "
+         f"N = {args.particles}; configurations drawn around its parameters (lam, svm_gamma, sigma_pos, update_rate). "
+         "Batched = `jaxsal.sweep.sweep_sequence` (frame features once per chunk for all P, one block of settings "
+         "per device per call); sequential = the same P through `jaxsal.track` one after another in the same "
+         f"process, after a warm-up. Batched time is the median of {args.reps} calls after the compiling one. "
+         "Each P runs in its own process (peak RSS: `ru_maxrss`, JAX's import included)."),
         "",
-        "| P | batched cfg-frames/s | sequential cfg-frames/s | ratio | compile s | peak RSS MiB | XLA step program MiB | max box diff px |",
-        "|---|---|---|---|---|---|---|---|",
+        "| P | batched cfg-frames/s | sequential cfg-frames/s | ratio | compile s | peak RSS MiB | max box diff px |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        xla = r.get("xla_step_bytes")
         lines.append(
             f"| {r['p']} | {r['batched_cfps']:.0f} | {r['sequential_cfps']:.0f} | {r['ratio']:.2f}x | {r['compile_s']:.1f} | "
-            f"{r['peak_rss_mib']:.0f} | {'' if xla is None else f'{xla / 2**20:.0f}'} | {r['max_box_diff_px']:.2g} |")
+            f"{r['peak_rss_mib']:.0f} | {r['max_box_diff_px']:.2g} |")
     lines += [
         "",
         f"Same sweep (P = {p_dev}) on forced CPU devices, each in its own process:",
         "",
-        "| devices | batched cfg-frames/s | compile s | peak RSS MiB |",
-        "|---|---|---|---|",
+        "| devices | block | batched cfg-frames/s | compile s | peak RSS MiB |",
+        "|---|---|---|---|---|",
     ]
     for r in dev:
-        lines.append(f"| {r['devices']} | {r['batched_cfps']:.0f} | {r['compile_s']:.1f} | {r['peak_rss_mib']:.0f} |")
+        lines.append(f"| {r['devices']} | {r.get('block', '')} | {r['batched_cfps']:.0f} | {r['compile_s']:.1f} | {r['peak_rss_mib']:.0f} |")
     lines += ["", f"4 devices / 1 device throughput: {dev[1]['batched_cfps'] / dev[0]['batched_cfps']:.2f}x", ""]
     big = max(rows, key=lambda r: r["p"] if r["p"] <= 64 else -1)
     t_seq = 1e3 / big["sequential_cfps"]
     t_bat = 1e3 / big["batched_cfps"]
+    by_p = {r["p"]: r for r in rows}
     lines += [
+        "## Targets",
+        "",
+        (f"- issue 15: >= 1,000 configuration-frames/s at P = {big['p']}: {big['batched_cfps']:.0f} — "
+         f"**{'met' if big['batched_cfps'] >= 1000 else 'not met'}**"),
+        (f"- issue 6: >= 5x the sequential throughput at P = {big['p']}: {big['ratio']:.2f}x — "
+         f"**{'met' if big['ratio'] >= 5 else 'not met'}**"),
+        "- issue 15: peak RSS at P = 64 and 256: " + ", ".join(
+            f"{by_p[p]['peak_rss_mib']:.0f} MiB at P = {p}" for p in (64, 256) if p in by_p),
+        "",
         "## Why the ratio is small on this CPU",
         "",
         (f"At P = {big['p']} a configuration-frame costs {t_bat:.2f} ms inside the batch and {t_seq:.2f} ms alone. "
          f"What a batch shares (the frame features, the host loop, dispatch) is therefore at most "
          f"{t_seq - t_bat:.2f} ms ({(t_seq - t_bat) / t_seq:.0%}) of a sequential frame, and no batch size can beat "
-         f"{t_seq / t_bat:.2f}x (Amdahl): the ratio is already there at P = 8. The rest is per-configuration work that "
-         "vmap cannot share: scoring 256 particles, i.e. three scatter-add histograms per particle "
-         "(colour, ring, saliency; about 0.5 ms for the colour one alone, ~5 ns per sample, "
-         "bench_features.md), the ASVM decision values and updates, resampling. It is compute-bound on 2 cores, "
-         "so P = 256 is no faster per configuration than P = 8 (its 1.3 GiB working set is slower). "
-         "The issue's 5x at P = 64 assumed an overhead-dominated step; it is not met here."),
+         f"{t_seq / t_bat:.2f}x (Amdahl). The rest is per-configuration work that vmap cannot share: scoring 256 "
+         "particles (colour, ring and saliency histograms of every box), the ASVM's decision values and updates, "
+         "the correlation template's response, resampling; on 2 cores it is compute-bound."),
         "",
-        ("Max box diff: the same configuration in a batch and alone through `track` starts within 1e-5 px; "
-         "in full mode (ASVM + resampling) that round-off grows to pixels on some configurations, as any particle "
+        ("Max box diff: the same configuration in a batch and alone through `track` starts within round-off; "
+         "with the ASVM and resampling that round-off can grow to pixels on some configurations, as any particle "
          "filter's would; rows of a batch are still deterministic (tests/test_sweep.py)."),
         "",
     ]

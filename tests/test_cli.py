@@ -301,6 +301,7 @@ def test_cache_command(seq_dir, tmp_path, capsys, monkeypatch):
     from jaxsal import datasets
 
     monkeypatch.setenv("JAXSAL_CACHE", str(tmp_path / "c"))
+    monkeypatch.delenv("JAXSAL_JAX_CACHE_MAX", raising=False)
     assert main(["cache"]) == 0
     assert "0 entries" in capsys.readouterr().out
     datasets.load_frames(datasets.load_sequence(seq_dir / "Tiny"), cache=True)
@@ -309,6 +310,7 @@ def test_cache_command(seq_dir, tmp_path, capsys, monkeypatch):
     assert main(["cache"]) == 0
     out = capsys.readouterr().out
     assert "1 entries" in out and "Tiny" in out and "100 B" in out
+    assert "compiled programs" in out and "100 B of 1.0 GiB" in out  # the compilation cache's bound
     assert main(["cache", "--clear"]) == 0
     assert "freed" in capsys.readouterr().out
     assert (tmp_path / "c" / "xla" / "prog").is_file()  # compiled programs are left alone

@@ -60,7 +60,9 @@ def cmd_cache(args) -> int:
         shape = "x".join(map(str, e.shape[1::-1])) if e.shape else "?"
         age = (time.time() - e.last_used) / 86400
         print(f"  {e.name:<32} {e.frames:>6} frames {shape:>10} {_size(e.bytes):>10}  used {age:.1f} days ago")
-    print(f"compiled programs {root / 'xla'}: {_size(_tree_bytes(root / 'xla'))}")
+    xla_limit = frames_mod.compile_cache_limit()
+    print(f"compiled programs {root / 'xla'}: {_size(_tree_bytes(root / 'xla'))} of "
+          f"{_size(xla_limit) if xla_limit else 'no cache ($JAXSAL_JAX_CACHE_MAX=0)'}")
     return 0
 
 
