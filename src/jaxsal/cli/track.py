@@ -97,7 +97,6 @@ def cmd_demo(args) -> int:
 
 def cmd_track(args) -> int:
     import contextlib
-    import dataclasses
 
     import jax
 
@@ -114,11 +113,11 @@ def cmd_track(args) -> int:
         if path:
             writable(flag, Path(path).parent)  # fail before the work, not after it
     # Frames are decoded in a background thread, chunk by chunk, while the tracker runs:
-    # memory does not grow with the length of the footage, and nothing is written to disk.
+    # memory does not grow with the length of the footage, and no frame is written to disk.
     # The first frame gives the size: the boxes are checked on it before any work, and the
     # chunk (frames whose features are computed together) follows it, so that memory stays
     # bounded on large frames too.
-    probe = frames_mod.iter_chunks(seq, 1, prefetch=0)
+    probe = frames_mod.iter_chunks(seq, 1, prefetch=0, workers=1)  # one decoder: no frames read ahead for nothing
     try:
         height, width = next(probe).shape[1:3]
     finally:
@@ -133,7 +132,7 @@ def cmd_track(args) -> int:
     k = len(inits) if len(inits) > 1 else 1
     # Only the annotated video needs the particles (T x N x 5 floats): record them just then.
     config, params = config_params(args, record_particles=bool(args.video), chosen=chosen)
-    config = dataclasses.replace(config, chunk=frames_mod.chunk_for(height, width, config.chunk))
+    config = config.replace(chunk=frames_mod.chunk_for(height, width, config.chunk))
     stream = frames_mod.iter_chunks(seq, config.chunk)
     done: list = []  # boxes of every segment tracked, (k, n, 4) each: written even if a later frame fails
 
