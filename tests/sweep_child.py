@@ -38,8 +38,7 @@ from jaxsal.presets import preset  # noqa: E402 - after XLA_FLAGS
 from jaxsal.synthetic import synthetic_clip  # noqa: E402 - after XLA_FLAGS
 
 clip = synthetic_clip(seed=3, n_frames=10, height=48, width=64, occlusion=None)
-# The default tracker without its correlation template (whose programs XLA's CPU backend does not round
-# identically for every device count: checked apart, to a tolerance, with --template).
+# The default tracker without its correlation template, and with it (--template), each checked bit for bit.
 cfg, base = preset("full", n_particles=16, chunk=4, grid=10, saliency_grid=8, long_side=32, cf_size=0)
 template_cfg = cfg.replace(cf_size=16)
 rows = [{"lam": v, "sigma_pos": s} for v in (8.0, 17.5, 30.0) for s in (0.1, 0.25)] + [{"pft_sigma": 2.0}, {"pft_sigma": 2.0, "lam": 5.0}]

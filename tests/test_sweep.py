@@ -102,13 +102,13 @@ def test_sharded_over_one_two_or_four_devices_is_bit_identical(four_devices):
     np.testing.assert_array_equal(two, single)
 
 
-def test_the_correlation_template_agrees_across_device_counts_to_round_off(four_devices):
-    # Known limit: with the template, XLA's CPU backend rounds the 4-device program differently from the
-    # 1-device one (measured: up to 2e-4 px over 10 frames; its FFTs are part of the cause, not all of it),
-    # so with cf_size > 0 sweeps agree across device counts to round-off, not bit for bit.
+def test_the_correlation_template_is_bit_identical_across_device_counts(four_devices):
+    # With the template too: XLA once rewrote one of its divisions by a broadcast into a multiply by the
+    # reciprocal in the one-device program only (up to 2e-4 px apart over 10 frames); the kernel now writes
+    # the reciprocal out, so every device count runs the same arithmetic.
     sharded, single = four_devices[3]
     assert sharded.shape == (8, 10, 4) and np.all(np.isfinite(sharded))
-    np.testing.assert_allclose(sharded, single, rtol=0, atol=1e-2)
+    np.testing.assert_array_equal(sharded, single)
 
 
 def test_two_processes_with_gloo_equal_one_process(tmp_path, four_devices):

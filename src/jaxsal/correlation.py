@@ -166,7 +166,10 @@ def read_response(r: jax.Array, box: jax.Array, centres: jax.Array, padding: flo
     """The response at each ``(K, 2)`` frame-pixel centre (bilinear; 0 beyond half a window)."""
     size = r.shape[0]
     step = padding * box[2:] / size  # frame pixels per window pixel (x, y)
-    d = (centres - box[None, :2]) / jnp.maximum(step[None], 1e-6)  # displacement in window pixels
+    # displacement in window pixels; times the reciprocal, written out: XLA rewrites ``x / broadcast(b)``
+    # into ``x * broadcast(1 / b)`` in some programs and not in others (a one-device program, not the
+    # same block sharded over several), which made sweeps depend on the device count
+    d = (centres - box[None, :2]) * (1.0 / jnp.maximum(step[None], 1e-6))
     inside = jnp.all(jnp.abs(d) < size / 2 - 1, axis=-1)
     x, y = jnp.mod(d[:, 0], size), jnp.mod(d[:, 1], size)
     x0, y0 = jnp.floor(x).astype(jnp.int32), jnp.floor(y).astype(jnp.int32)

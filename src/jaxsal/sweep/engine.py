@@ -16,11 +16,8 @@ public kernel (:func:`jaxsal.kernel.build`). Per ``config.chunk`` frames:
 
 Every setting therefore runs through the same compiled per-device program,
 whatever the number of devices or processes, so 1, 2, 4 or 8 devices give
-bit-identical boxes (tested), and so does the position of a setting in its
-block. One exception: with the correlation template (``cf_size > 0``) XLA's
-CPU backend rounds each device count's program differently (its FFTs are part
-of it, not all: matrix-product DFTs narrowed the difference without removing
-it), so with the template results agree to round-off only (tested to 1e-2 px).
+bit-identical boxes (tested, with and without the correlation template), and
+so does the position of a setting in its block.
 """
 
 from __future__ import annotations
