@@ -19,7 +19,6 @@ ap.add_argument("--processes", type=int, default=1)
 ap.add_argument("--process-id", type=int, default=0)
 ap.add_argument("--also-single", help="also run on a one-device mesh and save those boxes here")
 ap.add_argument("--also-two", help="also run on a two-device mesh and save those boxes here")
-ap.add_argument("--template", help="also run the tracker with its correlation template on this mesh and on one device; save both here")
 ap.add_argument("--fail-process", type=int, help="run evaluate_params with a loader that fails on this process")
 args = ap.parse_args()
 os.environ["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={args.devices}"
@@ -38,14 +37,13 @@ from jaxsal.presets import preset  # noqa: E402 - after XLA_FLAGS
 from jaxsal.synthetic import synthetic_clip  # noqa: E402 - after XLA_FLAGS
 
 clip = synthetic_clip(seed=3, n_frames=10, height=48, width=64, occlusion=None)
-# The default tracker without its correlation template, and with it (--template), each checked bit for bit.
-cfg, base = preset("full", n_particles=16, chunk=4, grid=10, saliency_grid=8, long_side=32, cf_size=0)
-template_cfg = cfg.replace(cf_size=16)
+# The default tracker (its correlation template included), small.
+cfg, base = preset("full", n_particles=16, chunk=4, grid=10, saliency_grid=8, long_side=32, cf_size=16)
 rows = [{"lam": v, "sigma_pos": s} for v in (8.0, 17.5, 30.0) for s in (0.1, 0.25)] + [{"pft_sigma": 2.0}, {"pft_sigma": 2.0, "lam": 5.0}]
 
 
-def run(mesh, config=cfg):
-    return sweep.sweep_sequence(jax.random.key(5), config, stack_params(rows, base), clip.frames, clip.boxes[0], mesh=mesh, block=3)
+def run(mesh):
+    return sweep.sweep_sequence(jax.random.key(5), cfg, stack_params(rows, base), clip.frames, clip.boxes[0], mesh=mesh, block=3)
 
 
 if args.fail_process is not None:
@@ -73,5 +71,3 @@ if args.also_single:
     np.save(args.also_single, run(sweep.config_mesh(jax.devices()[:1])))
 if args.also_two:
     np.save(args.also_two, run(sweep.config_mesh(jax.devices()[:2])))
-if args.template:
-    np.save(args.template, np.stack([run(mesh, template_cfg), run(sweep.config_mesh(jax.devices()[:1]), template_cfg)]))
