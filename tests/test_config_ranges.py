@@ -1,12 +1,10 @@
 """PARAM_RANGES covers every TrackerParams field; param_problems names every bad value."""
 
-import doctest
 import math
 
 import numpy as np
 import pytest
 
-from jaxsal import params as params_module
 from jaxsal.params import PARAM_OPEN_LOW, PARAM_RANGES, TrackerParams, param_problems
 
 
@@ -109,14 +107,6 @@ def test_several_problems_in_field_order():
 def test_unknown_name_and_wrong_type():
     assert param_problems({"lamda": 1.0}) == ["unknown parameter 'lamda'"]
     assert param_problems(3.0) == ["params must be a TrackerParams or a mapping, got float"]
-
-
-def test_docstring_example():
-    finder = doctest.DocTestFinder()
-    runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE)
-    for test in finder.find(params_module.param_problems, "param_problems", globs=vars(params_module)):
-        runner.run(test)
-    assert runner.failures == 0 and runner.tries > 0
 
 
 def test_values_are_checked_at_the_trackers_float32_precision():

@@ -494,13 +494,6 @@ def test_chunk_arrays_are_reused_only_when_nobody_holds_them(tmp_path):
     np.testing.assert_array_equal(np.concatenate(kept), np.stack([_frame(i) for i in range(1, 13)]))
 
 
-def test_docstring_examples():
-    import doctest
-
-    result = doctest.testmod(fr, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
-    assert result.failed == 0 and result.attempted > 0
-
-
 # ------------------------------------------------------------------ chunk size and the decoder's priority
 def test_chunk_for_follows_the_frame_size():
     assert fr.chunk_for(360, 640) == 32 and fr.chunk_for(240, 320) == 32

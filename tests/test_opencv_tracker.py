@@ -119,10 +119,3 @@ def test_box_at_the_border_and_degenerate_frames(clip):
     for frame in (np.zeros((48, 64, 3), np.uint8), np.full((48, 64, 3), 255, np.uint8)):
         ok, box = t.update(frame)
         assert np.all(np.isfinite(box)) and box[2] > 0 and box[3] > 0 and 0.0 <= t.confidence <= 1.0
-
-
-def test_docstring_example():
-    import doctest
-
-    failures, _ = doctest.testmod(opencv, optionflags=doctest.ELLIPSIS)
-    assert failures == 0

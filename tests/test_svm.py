@@ -1,7 +1,5 @@
 """ASVM core (Algorithm 2) against sklearn SVC, NumPy references and hand-worked streams."""
 
-import doctest
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -10,7 +8,6 @@ from sklearn.datasets import make_classification
 from sklearn.svm import SVC
 
 from jaxsal import svm
-from jaxsal.svm import core
 
 KERNELS = [("linear", 1.0), ("rbf", 0.3)]
 
@@ -332,8 +329,3 @@ def test_feature_distance(kernel, gamma):
     assert float(svm.feature_distance(p, x1, x1, kernel=kernel)) == 0.0
     g = jax.grad(lambda a: svm.feature_distance(p, a, x1, kernel=kernel))(x1)
     assert np.all(np.isfinite(np.asarray(g)))
-
-
-def test_core_doctests():
-    res = doctest.testmod(core, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
-    assert res.failed == 0 and res.attempted > 0

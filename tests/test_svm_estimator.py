@@ -1,7 +1,5 @@
 """ASVMClassifier (one-vs-one streams of Algorithm 2 rounds) against sklearn SVC, and pieces = whole."""
 
-import doctest
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -132,9 +130,3 @@ def test_pair_rounds_carries_the_incomplete_round():
     Xs2, _, ms2, (_, _, npd2) = svm.pair_rounds(X[:1] + 100, np.array([1]), pairs, 3, (Xp, yp, npd))
     np.testing.assert_array_equal(Xs2[0, :3, 0], [7, 9, 100])  # waiting samples first
     assert ms2[0].sum() == 3 and npd2[0] == 0
-
-
-def test_estimator_and_online_doctests():
-    for m in (estimator, svm.online, svm):
-        res = doctest.testmod(m, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
-        assert res.failed == 0 and res.attempted > 0

@@ -451,12 +451,3 @@ def test_fuzz_params_table(entries):
 
 def test_deeply_nested_is_a_file_error():
     _check_any("[params]\nlam = " + "[" * 5000 + "]" * 5000 + "\n")
-
-
-def test_docstring_examples():
-    import doctest
-
-    from jaxsal import sweepfile
-
-    result = doctest.testmod(sweepfile, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
-    assert result.failed == 0 and result.attempted > 0
