@@ -63,7 +63,7 @@ import jaxlib  # noqa: E402
 import numpy as np  # noqa: E402
 from jax import lax  # noqa: E402
 
-from jaxsal import appearance, datasets, kernel  # noqa: E402
+from jaxsal import appearance, datasets, kernel, presets  # noqa: E402
 from jaxsal.color import hsi_bin_indices, rgb_to_hsi  # noqa: E402
 from jaxsal.config import TrackerConfig  # noqa: E402
 from jaxsal.histogram import bhattacharyya, box_histograms, saliency_bin_indices  # noqa: E402
@@ -92,7 +92,13 @@ CONFIGS = [
     ("fused N=256 color_long_side=320", dict(n_particles=256, color_long_side=320)),
     ("fused N=256 grid=16", dict(n_particles=256, grid=16)),
     ("fused N=256 color_long_side=320 grid=16", dict(n_particles=256, color_long_side=320, grid=16)),
+    # the default tracker since 0.2 (issue 15 measures it): the `full` preset's config and parameters
+    ("full N=256 (default)", dict(preset="full", n_particles=256)),
+    ("full N=64", dict(preset="full", n_particles=64)),
+    ("full N=1024", dict(preset="full", n_particles=1024)),
 ]
+DEFAULT_LABEL = "full N=256 (default)"
+TARGET15_FPS = 500.0  # issue 15: the default tracker at N = 256 on 640x360
 NUMPY_NS = (64, 256, 1024)
 QUICK_CONFIGS, QUICK_NUMPY_NS, QUICK_FRAMES = 2, (64, 256), 65  # --quick: the first two configs, 2 chunks
 
@@ -248,16 +254,24 @@ def time_numpy(frames, box, cfg, prm, n_warm, n_timed) -> dict:
             "last_box": np.asarray(boxes[-1]).tolist()}
 
 
+def config_and_params(kw: dict, prm: TrackerParams) -> tuple[TrackerConfig, TrackerParams]:
+    """A row's configuration: ``preset=NAME`` gives that preset's config and parameters, else
+    ``TrackerConfig(**kw)`` with ``prm``."""
+    kw = dict(kw)
+    name = kw.pop("preset", None)
+    return presets.preset(name, **kw) if name else (TrackerConfig(**kw), prm)
+
+
 def time_jax(frames, box, configs, prm, rounds) -> dict:
     """All configurations: one warm-up ``run_sequence`` each (compile), then ``rounds`` rounds, each
     running every configuration once through ``run_sequence`` and once as a whole ``track`` call, so that
     a change of the machine's load during the script hits every configuration alike."""
     key = jax.random.key(SEED)
     t_frames = frames.shape[0] - 1
-    out, cfgs = {}, {}
+    out, cfgs, prms = {}, {}, {}
     for label, kw in configs:
-        cfgs[label] = TrackerConfig(**kw)
-        r0 = run_sequence(key, cfgs[label], prm, frames, box)  # warm-up compile + one timed run
+        cfgs[label], prms[label] = config_and_params(kw, prm)
+        r0 = run_sequence(key, cfgs[label], prms[label], frames, box)  # warm-up compile + one timed run
         out[label] = {"compile_in_process_s": r0.compile_seconds, "fps_first_run": r0.fps, "fps_runs": [],
                       "chunk_ms": [], "track_s": [], "final_box": np.asarray(r0.boxes[-1]).tolist(),
                       "boxes": np.asarray(r0.boxes).tolist()}
@@ -267,11 +281,11 @@ def time_jax(frames, box, configs, prm, rounds) -> dict:
         loads.append(round(os.getloadavg()[0], 2))
         for label, cfg in cfgs.items():
             rec = out[label]
-            r = run_sequence(key, cfg, prm, frames, box, warmup=False)
+            r = run_sequence(key, cfg, prms[label], frames, box, warmup=False)
             rec["fps_runs"].append(r.fps)
             rec["chunk_ms"].append(r.frame_times[1:] * 1e3)
             t0 = time.perf_counter()  # cross-check: a whole track() call (init + transfers + concatenation)
-            jax.block_until_ready(track(key, cfg, prm, frames, box)[1])
+            jax.block_until_ready(track(key, cfg, prms[label], frames, box)[1])
             rec["track_s"].append(time.perf_counter() - t0)
     for rec in out.values():
         fps, chunk_ms, tt = rec["fps_runs"], np.concatenate(rec.pop("chunk_ms")), np.asarray(rec.pop("track_s"))
@@ -290,10 +304,13 @@ import jax, numpy as np
 from jaxsal import datasets
 from jaxsal.config import TrackerConfig
 from jaxsal.params import TrackerParams
+from jaxsal.presets import preset
 from jaxsal.tracker import track
 t_imp = time.perf_counter() - t0
 seq = datasets.load_sequence(sys.argv[1]); frames = np.asarray(datasets.load_frames(seq))
-cfg, prm, key = TrackerConfig(n_particles=int(sys.argv[2])), TrackerParams(), jax.random.key(0)
+n, name = int(sys.argv[2]), sys.argv[3]
+cfg, prm = preset(name, n_particles=n) if name else (TrackerConfig(n_particles=n), TrackerParams())
+key = jax.random.key(0)
 ts = []
 for _ in range(3):
     t0 = time.perf_counter(); jax.block_until_ready(track(key, cfg, prm, frames, seq.groundtruth[0])[1])
@@ -302,14 +319,16 @@ print(f"{t_imp} {ts[0]} {min(ts[1:])}")
 """
 
 
-def fresh_compile(n: int) -> dict:
-    out = subprocess.run([sys.executable, "-c", FRESH, str(OTB / SEQ), str(n)], capture_output=True, text=True,
+def fresh_compile(n: int, preset_name: str = "") -> dict:
+    """First-call compile of ``track`` in a fresh process (no persistent cache): ``TrackerConfig(n_particles=n)``,
+    or the preset ``preset_name``."""
+    out = subprocess.run([sys.executable, "-c", FRESH, str(OTB / SEQ), str(n), preset_name], capture_output=True, text=True,
                          timeout=300, env={**os.environ, "JAX_COMPILATION_CACHE_DIR": ""})
     if out.returncode != 0:
         raise RuntimeError(out.stderr[-2000:])
     t_imp, first, later = (float(v) for v in out.stdout.split()[-3:])
     return {"import_s": t_imp, "first_track_call_s": first, "later_track_call_s": later,
-            "compile_s": first - later, "N": n}
+            "compile_s": first - later, "N": n, "preset": preset_name or None}
 
 
 def jax_step_only(frames, box, cfg, prm, repeats) -> float:
@@ -412,7 +431,7 @@ def write_md(res: dict, path: Path):
     L = []
     a = L.append
     m, v = res["machine"], res["versions"]
-    a("# Tracker benchmark (issue 3)\n")
+    a("# Tracker benchmark (issues 3 and 15)\n")
     a("Reproduce (from /work/main):\n")
     a(f"    {res['command']}\n")
     la, lb = res["load_avg_start"], res["load_avg_end"]
@@ -432,7 +451,8 @@ def write_md(res: dict, path: Path):
     a(f"Data: {s['sequence']} (OTB), {s['T']} frames of {s['frame_hw'][1]}x{s['frame_hw'][0]} RGB via "
       f"`jaxsal.datasets.load_frames`, initial box {s['box_otb']} (OTB x,y,w,h). Default `TrackerParams()`; "
       f"`TrackerConfig(n_particles=N, ...)` otherwise default (G = 24, saliency grid 12, ring 1.6, long side 128, "
-      f"chunk 32). Key `jax.random.key({SEED})`.\n")
+      f"chunk 32); the `full ...` rows: `presets.preset(\"full\", n_particles=N)`, the default tracker since 0.2 "
+      f"(its config and parameters). Key `jax.random.key({SEED})`.\n")
     a("Timing: every configuration is compiled by a warm-up `run_sequence` call, then "
       f"{s['rounds']} rounds each run every configuration once (so a change of load hits all alike). *Steady FPS* "
       "is `run_sequence(...).fps` (frames 1..T-1 over their chunk times), median over the rounds (min-max shown); "
@@ -460,6 +480,17 @@ def write_md(res: dict, path: Path):
     for t, mv, ok in rows:
         a(f"| {t} | {mv} | {'met' if ok else '**not met**'} |")
     a("")
+    if DEFAULT_LABEL in res["jax"]:
+        d, fcf = res["jax"][DEFAULT_LABEL], res["fresh_compile_full"]
+        a("## Targets of issue 15 (the default tracker: preset `full`, N = 256, 640x360)\n")
+        a("| Target | Measured | |\n|---|---|---|")
+        a(f"| >= {TARGET15_FPS:.0f} FPS on 640x360 | {d['fps_median']:.1f} FPS ({d['steady_ms_per_frame_median']:.2f} "
+          f"ms/frame) | {'met' if d['fps_median'] >= TARGET15_FPS else '**not met**'} |")
+        a(f"| first result on a new frame size <= 5 s | {fcf['compile_s']:.1f} s compile (first track call "
+          f"{fcf['first_track_call_s']:.1f} s - later {fcf['later_track_call_s']:.2f} s; fresh process, no persistent "
+          f"cache) | {'met' if fcf['first_track_call_s'] <= 5 else '**not met**'} |")
+        a("\n(>= 10x OpenCV CSRT's FPS in the same run needs the contrib build: "
+          "`experiments/profile_step.py` in `experiments/peers/.venv` measures it.)\n")
     a("## JAX `track`\n")
     a("| Configuration | steady FPS median (min-max) | ms/frame median | p90 | track() call FPS | track() ms/frame | "
       "compile in-process s |")
@@ -552,7 +583,8 @@ def main():
     frames = np.asarray(datasets.load_frames(seq))
     configs, numpy_ns = CONFIGS, NUMPY_NS
     if args.quick:  # a smoke test of every part: fewer frames, configurations and particle counts
-        frames, configs, numpy_ns = frames[:QUICK_FRAMES], CONFIGS[:QUICK_CONFIGS], QUICK_NUMPY_NS
+        frames, numpy_ns = frames[:QUICK_FRAMES], QUICK_NUMPY_NS
+        configs = CONFIGS[:QUICK_CONFIGS] + [c for c in CONFIGS if c[0] == DEFAULT_LABEL]
     box = np.asarray(seq.groundtruth[0], np.float64)
     res["settings"] = {"sequence": SEQ, "T": int(frames.shape[0]), "frame_hw": list(frames.shape[1:3]),
                        "box_otb": box.tolist(), "rounds": rep_run,
@@ -563,6 +595,8 @@ def main():
     # fresh-process compile first, while this process holds no CPU
     res["fresh_compile"] = fresh_compile(256)
     print(f"fresh compile N=256: {res['fresh_compile']}", flush=True)
+    res["fresh_compile_full"] = fresh_compile(256, "full")
+    print(f"fresh compile full N=256: {res['fresh_compile_full']}", flush=True)
 
     res["validation"] = validate(frames, box, TrackerConfig(n_particles=256), prm, n_steps=2 if args.quick else 4)
     print("validation:", json.dumps(res["validation"]), flush=True)
