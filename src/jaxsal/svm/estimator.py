@@ -49,6 +49,7 @@ rounds are empty rounds.
 
 from __future__ import annotations
 
+import functools
 from itertools import combinations
 
 import jax
@@ -155,6 +156,14 @@ def ovo_vote(dec, pairs, n_classes):
     return votes, conf
 
 
+@functools.partial(jax.jit, static_argnames=("n_pairs", "capacity", "dim", "dtype"))
+def _empty_states(n_pairs: int, capacity: int, dim: int, dtype) -> core.SVMState:
+    """``n_pairs`` empty buffers (:func:`jaxsal.svm.core.init`) stacked, in one compiled call
+    (built op by op they cost a dispatch per field: ~2 ms of a small ``fit``)."""
+    s0 = core.init(capacity, dim, dtype=dtype)
+    return jax.tree.map(lambda a: jnp.broadcast_to(a, (n_pairs,) + a.shape), s0)
+
+
 _advance = jax.jit(stream_pairs, static_argnames=("kernel", "n_iter", "final_iter", "round_size", "early_exit"))
 _decide = jax.jit(decision_pairs, static_argnames=("kernel",))
 
@@ -245,14 +254,13 @@ class ASVMClassifier:
         if dt == jnp.float64 and not jax.config.jax_enable_x64:
             raise ValueError("dtype='float64' needs jax.config.update('jax_enable_x64', True)")
         self._np_dtype = np.dtype(dt.name)
-        s0 = core.init(int(self.budget), X.shape[1], dtype=dt)
-        self.stream_states_ = jax.tree.map(lambda a: jnp.broadcast_to(a, (len(self.pairs_),) + a.shape), s0)
+        self.stream_states_ = _empty_states(len(self.pairs_), int(self.budget), X.shape[1], dt)
         self._pending = None
 
     def _params(self):
-        dt = self.stream_states_.alpha.dtype
-        return core.SVMParams(C=jnp.asarray(self.C, dt), gamma=jnp.asarray(self._gamma, dt),
-                              l=jnp.asarray(self.l, dt), tol=jnp.asarray(self.tol, dt))
+        dt = self._np_dtype  # NumPy scalars: the compiled calls take them without a device_put each
+        return core.SVMParams(C=np.asarray(self.C, dt), gamma=np.asarray(self._gamma, dt),
+                              l=np.asarray(self.l, dt), tol=np.asarray(self.tol, dt))
 
     def partial_fit(self, X, y, classes=None):
         """Stream (X, y) through Algorithm 2, continuing from the last call (one compiled call).
