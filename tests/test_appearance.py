@@ -73,8 +73,9 @@ def test_background_moves_only_while_tracking_and_targets_only_when_good():
 
 @pytest.mark.parametrize("name", ["saliency", "full", "paper"])  # the others are subsets of full (compiling costs)
 def test_every_preset_tracks_without_nan(name):
-    clip = synthetic_clip(seed=1, n_frames=7, height=48, width=64, occlusion=None)
-    cfg, prm = presets.preset(name, n_particles=16, chunk=4, grid=10, saliency_grid=8, long_side=32)
+    # the size and config of test_full_tracker's `full` runs: the compiled programs are shared
+    clip = synthetic_clip(seed=1, n_frames=7, height=96, width=128, occlusion=None)
+    cfg, prm = presets.preset(name, n_particles=128, chunk=8)
     from jaxsal.tracker import track
 
     _, info = track(jax.random.key(0), cfg, prm, clip.frames, clip.boxes[0])
