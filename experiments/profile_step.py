@@ -15,12 +15,16 @@ scaled alike), the public kernel (:func:`jaxsal.kernel.build`) of the default
 The ablation variants run at 640x360 (``--variant-sizes``); the other sizes
 run ``full`` and the colour preset.
 
-A part's cost is the step time of ``full`` minus the step time without it
-(parts interact a little: e.g. without the ASVM its 12 learning boxes are not
-scored either, which is part of the ASVM's cost). Times are medians over
-``--repeats`` calls after a warm-up call; compile time is apart.
+All variants of a size are compiled first and then timed interleaved: each of
+``--repeats`` rounds calls every variant once (features, then steps), in a
+rotating order, so that this machine's drift (±30 % within minutes) hits all
+alike. Times are medians over the rounds after a warm-up call; compile time
+is apart. A part's cost is the paired difference, per round, of ``full``'s
+step time and the step time without the part, median over the rounds (parts
+interact a little: e.g. without the ASVM its 12 learning boxes are not scored
+either, which is part of the ASVM's cost).
 
-    experiments/peers/.venv/bin/python experiments/profile_step.py [--sizes 640x360] [--repeats 7]
+    experiments/peers/.venv/bin/python experiments/profile_step.py [--sizes 640x360] [--repeats 15]
 
 Writes experiments/results/profile_step.{md,json}.
 """
@@ -74,34 +78,50 @@ def load(size: tuple[int, int] | None, n_frames: int):
     return out, box * np.array([sx, sy, sx, sy], np.float32)
 
 
-def timed(fn, *args, repeats: int):
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    first = time.perf_counter() - t0
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    med = float(np.median(ts))
-    return med, max(first - med, 0.0)
-
-
-def profile(frames, box, cfg, prm, repeats):
+def prepare(frames, box, cfg, prm):
+    """Compile one variant: ``(features call, step call, compile seconds of each)``; each call runs the
+    whole chunk (the features of its T frames; the steps over T - 1 of them under ``kernel.scan``)."""
     hw = frames.shape[1:3]
     k = kernel.build(cfg, hw)
-    t = frames.shape[0]
-    fj = jax.jit(k.features)
     dev = jax.device_put(frames)
-    feat_s, feat_c = timed(fj, prm, dev, repeats=repeats)
+    t0 = time.perf_counter()
+    fj = jax.jit(k.features).lower(prm, dev).compile()
+    t1 = time.perf_counter()
     feats = fj(prm, dev)
     first = jax.tree_util.tree_map(lambda a: a[0], feats)
     rest = jax.tree_util.tree_map(lambda a: a[1:], feats)
     state = jax.jit(k.init)(jax.random.key(0), prm, first, jnp.asarray(box))
-    keys = jax.random.split(jax.random.key(1), t - 1)
-    sj = jax.jit(k.scan)
-    step_s, step_c = timed(sj, keys, prm, state, rest, repeats=repeats)
-    return dict(features_ms=1e3 * feat_s / t, step_ms=1e3 * step_s / (t - 1), features_compile_s=feat_c, step_compile_s=step_c)
+    keys = jax.random.split(jax.random.key(1), frames.shape[0] - 1)
+    t2 = time.perf_counter()
+    sj = jax.jit(k.scan).lower(keys, prm, state, rest).compile()
+    t3 = time.perf_counter()
+    jax.block_until_ready((fj(prm, dev), sj(keys, prm, state, rest)))  # warm-up
+    return (lambda: fj(prm, dev)), (lambda: sj(keys, prm, state, rest)), t1 - t0, t3 - t2
+
+
+def profile_interleaved(frames, box, variants: dict, repeats: int) -> dict:
+    """Per-frame times of several variants, timed round by round (every round calls every variant once,
+    in a rotating order), so that the machine's drift hits all alike. Returns ``{name: row}`` with the
+    medians and the per-round step times (for paired differences)."""
+    t = frames.shape[0]
+    progs = {name: prepare(frames, box, cfg, prm) for name, (cfg, prm) in variants.items()}
+    names = list(progs)
+    feat_t = {n: [] for n in names}
+    step_t = {n: [] for n in names}
+    for r in range(repeats):
+        order = names[r % len(names):] + names[:r % len(names)]
+        for n in order:
+            f, sc, _, _ = progs[n]
+            t0 = time.perf_counter()
+            jax.block_until_ready(f())
+            t1 = time.perf_counter()
+            jax.block_until_ready(sc())
+            t2 = time.perf_counter()
+            feat_t[n].append(1e3 * (t1 - t0) / t)
+            step_t[n].append(1e3 * (t2 - t1) / (t - 1))
+    return {n: dict(features_ms=float(np.median(feat_t[n])), step_ms=float(np.median(step_t[n])),
+                    features_compile_s=progs[n][2], step_compile_s=progs[n][3], step_rounds_ms=step_t[n],
+                    features_rounds_ms=feat_t[n]) for n in names}
 
 
 def time_csrt(frames, box, repeats: int):
@@ -137,7 +157,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", nargs="+", default=["320x240", "640x360", "1280x720"])
     ap.add_argument("--frames", type=int, default=33)
-    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS))
     ap.add_argument("--variant-sizes", nargs="+", default=["640x360"], help="sizes that run every variant (the rest: full, colour)")
     ap.add_argument("--out", type=Path, default=OUT / "profile_step")
@@ -154,13 +174,11 @@ def main():
                              step_compile_s=0.0, load=os.getloadavg()[0]))
             print(f"{size} OpenCV CSRT update {1e3 * csrt:.2f} ms", flush=True)
         names = a.variants if size in a.variant_sizes else [v for v in a.variants if v in ("full", "colour preset")]
+        variants = {}
         for name in names:
             over = VARIANTS[name]
-            if over is None:
-                cfg, prm = presets.preset("color", n_particles=256)
-            else:
-                cfg, prm = presets.preset("full", **over)
-            r = profile(frames, box, cfg, prm, a.repeats)
+            variants[name] = presets.preset("color", n_particles=256) if over is None else presets.preset("full", **over)
+        for name, r in profile_interleaved(frames, box, variants, a.repeats).items():
             r.update(size=size, variant=name, load=os.getloadavg()[0])
             rows.append(r)
             print(f"{size} {name:24s} features {r['features_ms']:6.2f} ms  step {r['step_ms']:6.2f} ms  "
@@ -182,7 +200,9 @@ def write_md(res, path: Path):
         f"Load average at start {[round(v, 2) for v in m['load_start']]}, at end {[round(v, 2) for v in m['load_end']]}; {m['seconds']:.0f} s.", "",
         f"DragonBaby's first {res['frames']} frames (resized for the other sizes), preset `full` at N = 256 unless named; "
         f"`features` = jitted `kernel.features` on the chunk, `step` = jitted `kernel.scan` over the chunk's precomputed features; "
-        f"medians of {res['repeats']} calls after a warm-up, per frame. *Part* = full's step minus the variant's step. "
+        f"the variants of a size compiled first, then timed interleaved in {res['repeats']} rounds (each round calls every "
+        f"variant once, rotating order); medians over the rounds after a warm-up, per frame. *Part* = full's step minus "
+        f"the variant's step in the same round, median over the rounds. "
         f"OpenCV {m.get('opencv')} CSRT: median `update` time over the same frames (its row's step column; no features).", "",
     ]
     for size in dict.fromkeys(r["size"] for r in res["rows"]):
@@ -195,7 +215,12 @@ def write_md(res, path: Path):
         lines += [f"## {size}", "", "| variant | features ms/frame | step ms/frame | frame ms | FPS | part (step) ms | compile s (features + step) |",
                   "|---|---|---|---|---|---|---|"]
         for r in rows:
-            part = "" if full is None or r["variant"] == "full" or r["variant"].startswith(("full N", "colour", "OpenCV")) else f"{full['step_ms'] - r['step_ms']:.2f}"
+            part = ""
+            if full is not None and r["variant"] != "full" and not r["variant"].startswith(("full N", "colour", "OpenCV")):
+                if "step_rounds_ms" in r:  # paired: the same round's full minus this variant, median over rounds
+                    part = f"{np.median(np.subtract(full['step_rounds_ms'], r['step_rounds_ms'])):.2f}"
+                else:
+                    part = f"{full['step_ms'] - r['step_ms']:.2f}"
             tot = r["features_ms"] + r["step_ms"]
             lines.append(f"| {r['variant']} | {r['features_ms']:.2f} | {r['step_ms']:.2f} | {tot:.2f} | {1e3 / tot:.0f} | {part} | "
                          f"{r['features_compile_s']:.1f} + {r['step_compile_s']:.1f} |")
