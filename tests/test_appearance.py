@@ -57,14 +57,16 @@ def test_background_moves_only_while_tracking_and_targets_only_when_good():
     box = jnp.asarray([38.0, 32.0, 16.0, 16.0])
     maps, models = _maps_models(cfg, prm, box)
     other = jnp.asarray([30.0, 26.0, 16.0, 16.0])  # across the target's edge: other colours, other gradients
-    est = jax.tree_util.tree_map(lambda a: a[0], appearance.box_features(cfg, maps, other[None]))
-    frozen = appearance.update_models(cfg, prm, maps, models, est, other, jnp.bool_(False), jnp.bool_(False))
+    est = jax.tree_util.tree_map(lambda a: a[0], jax.jit(lambda b: appearance.box_features(cfg, maps, b))(other[None]))
+    # one compiled program for the three calls (the maps closed over: their factors stay static)
+    update = jax.jit(lambda good, tracking: appearance.update_models(cfg, prm, maps, models, est, other, good, tracking))
+    frozen = update(jnp.bool_(False), jnp.bool_(False))
     for a, b in zip(jax.tree_util.tree_leaves(frozen), jax.tree_util.tree_leaves(models)):
         np.testing.assert_array_equal(a, b)
-    moved = appearance.update_models(cfg, prm, maps, models, est, other, jnp.bool_(False), jnp.bool_(True))
+    moved = update(jnp.bool_(False), jnp.bool_(True))
     np.testing.assert_array_equal(moved.color, models.color)
     assert not np.allclose(moved.background, models.background)
-    learned = appearance.update_models(cfg, prm, maps, models, est, other, jnp.bool_(True), jnp.bool_(True))
+    learned = update(jnp.bool_(True), jnp.bool_(True))
     for name in ("color", "cells", "gradient"):
         new = np.asarray(getattr(learned, name))
         assert not np.allclose(new, getattr(models, name))
@@ -104,7 +106,8 @@ def test_scale_search_moves_towards_the_target_size(side, direction):
     cfg = TrackerConfig(n_particles=8, surround=2.5, grid=16, scale_steps=5, scale_step=1.08)
     prm = TrackerParams().as_arrays()._replace(lam_contrast=jnp.float32(30.0))
     maps, models = _maps_models(cfg, prm, [38.0, 32.0, 16.0, 16.0], disc=True)
-    best, gain = appearance.scale_search(cfg, prm, maps, jnp.asarray([38.0, 32.0, side, side]), models, None, jnp.float32(0.0))
+    search = jax.jit(lambda b: appearance.scale_search(cfg, prm, maps, b, models, None, jnp.float32(0.0)))
+    best, gain = search(jnp.asarray([38.0, 32.0, side, side]))
     assert float(gain) >= 0.0
     if direction == 0:
         assert float(best) == pytest.approx(1.0)

@@ -9,6 +9,9 @@ from jaxsal import correlation as cf
 from jaxsal.synthetic import textured_image
 
 KW = dict(padding=2.5, n_orientations=4)
+# Jitted: one program per shape, not op-by-op dispatch of every primitive (test_jit_and_vmap_agree compares the two).
+learn = jax.jit(cf.learn, static_argnames=("padding", "n_orientations"))
+response = jax.jit(cf.response, static_argnames=("padding", "n_orientations"))
 
 
 @pytest.fixture(scope="module")
@@ -20,9 +23,9 @@ def scene():
 @pytest.mark.parametrize("dx, dy", [(0, 0), (4, 0), (-3, 5), (6, -4)])
 def test_response_peaks_at_the_displacement(scene, dx, dy):
     box = jnp.array([64.0, 48.0, 20.0, 16.0])
-    model = cf.learn(cf.empty(32, 4), scene, box, rate=1.0, sigma=1.0, **KW)
+    model = learn(cf.empty(32, 4), scene, box, rate=1.0, sigma=1.0, **KW)
     moved = jnp.roll(scene, (dy, dx), axis=(0, 1))
-    r = np.asarray(cf.response(model, moved, box, reg=1e-2, **KW))
+    r = np.asarray(response(model, moved, box, reg=1e-2, **KW))
     step = 2.5 * np.array([20.0, 16.0]) / 32  # frame pixels per window pixel
     i, j = np.unravel_index(np.argmax(r), r.shape)
     d = np.array([j if j < 16 else j - 32, i if i < 16 else i - 32]) * step
@@ -35,14 +38,14 @@ def test_response_peaks_at_the_displacement(scene, dx, dy):
 def test_unlearned_template_answers_zero_and_learn_flag(scene):
     box = jnp.array([64.0, 48.0, 20.0, 16.0])
     empty = cf.empty(16, 4)
-    np.testing.assert_array_equal(cf.response(empty, scene, box, reg=1e-2, **KW), 0.0)
-    same = cf.learn(empty, scene, box, rate=0.5, sigma=1.0, learn=False, **KW)
+    np.testing.assert_array_equal(response(empty, scene, box, reg=1e-2, **KW), 0.0)
+    same = learn(empty, scene, box, rate=0.5, sigma=1.0, learn=False, **KW)
     assert not bool(same.learned) and float(jnp.abs(same.den).max()) == 0.0
-    first = cf.learn(empty, scene, box, rate=0.05, sigma=1.0, **KW)  # rate 1 on the first learned frame
-    full = cf.learn(empty, scene, box, rate=1.0, sigma=1.0, **KW)
+    first = learn(empty, scene, box, rate=0.05, sigma=1.0, **KW)  # rate 1 on the first learned frame
+    full = learn(empty, scene, box, rate=1.0, sigma=1.0, **KW)
     np.testing.assert_allclose(first.den, full.den, rtol=1e-6)
-    half = cf.learn(full, jnp.roll(scene, 5, axis=1), box, rate=0.5, sigma=1.0, **KW)
-    other = cf.learn(empty, jnp.roll(scene, 5, axis=1), box, rate=1.0, sigma=1.0, **KW)
+    half = learn(full, jnp.roll(scene, 5, axis=1), box, rate=0.5, sigma=1.0, **KW)
+    other = learn(empty, jnp.roll(scene, 5, axis=1), box, rate=1.0, sigma=1.0, **KW)
     np.testing.assert_allclose(half.den, 0.5 * (full.den + other.den), rtol=1e-5)
 
 

@@ -68,9 +68,9 @@ Example:
     >>> clip = synthetic.synthetic_clip(n_frames=5, height=48, width=64)
     >>> config, params = presets.preset("color", n_particles=16)
     >>> k = kernel.build(config, clip.frames.shape[1:3])
-    >>> feats = k.features(params, clip.frames)
+    >>> feats = jax.jit(k.features)(params, clip.frames)
     >>> first = jax.tree_util.tree_map(lambda a: a[0], feats)
-    >>> state = k.init(jax.random.key(0), params, first, clip.boxes[0])
+    >>> state = jax.jit(k.init)(jax.random.key(0), params, first, clip.boxes[0])
     >>> rest = jax.tree_util.tree_map(lambda a: a[1:], feats)
     >>> state, info = jax.jit(k.scan)(jax.random.split(jax.random.key(1), 4), params, state, rest)
     >>> info.box.shape
