@@ -217,10 +217,8 @@ def write_md(res, path: Path):
         for r in rows:
             part = ""
             if full is not None and r["variant"] != "full" and not r["variant"].startswith(("full N", "colour", "OpenCV")):
-                if "step_rounds_ms" in r:  # paired: the same round's full minus this variant, median over rounds
-                    part = f"{np.median(np.subtract(full['step_rounds_ms'], r['step_rounds_ms'])):.2f}"
-                else:
-                    part = f"{full['step_ms'] - r['step_ms']:.2f}"
+                # paired: the same round's full minus this variant, median over the rounds
+                part = f"{np.median(np.subtract(full['step_rounds_ms'], r['step_rounds_ms'])):.2f}"
             tot = r["features_ms"] + r["step_ms"]
             lines.append(f"| {r['variant']} | {r['features_ms']:.2f} | {r['step_ms']:.2f} | {tot:.2f} | {1e3 / tot:.0f} | {part} | "
                          f"{r['features_compile_s']:.1f} + {r['step_compile_s']:.1f} |")

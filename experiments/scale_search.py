@@ -24,7 +24,8 @@ mean AUC on the other folds is scored on the held-out fold).
 
 Writes experiments/results/scale_search.{md,json}; ``--diagnose`` instead tracks the named
 targets (seed 1, off and 3 scales) and writes the estimate's size against the ground truth's
-(``sqrt(w h / (w_gt h_gt))``) as the md's "Diagnosis" section.
+(``sqrt(w h / (w_gt h_gt))``) as the md's "Diagnosis" section. Each mode keeps the other's
+sections of the md (and the hand-written "Reading").
 """
 
 from __future__ import annotations
@@ -87,8 +88,12 @@ def main(argv=None):
                seconds=time.time() - t0, steps=a.steps, seeds=a.seeds, targets=names, auc=auc.tolist(), fps=fps.tolist(),
                scale_step=base.scale_step, scale_rate=float(prm.scale_rate), cv=cv.as_dict())
     a.out.with_suffix(".json").write_text(json.dumps(res, indent=1))
-    a.out.with_suffix(".md").write_text(render(res))
-    print(render(res))
+    text = render(res)
+    print(text)
+    md = a.out.with_suffix(".md")
+    if md.exists() and "## Diagnosis" in md.read_text():  # its own command (--diagnose) and the reading: kept
+        text = text.rstrip() + "\n\n## Diagnosis" + md.read_text().split("## Diagnosis", 1)[1]
+    md.write_text(text)
 
 
 def diagnose(a):
