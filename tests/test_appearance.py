@@ -86,6 +86,11 @@ def test_every_preset_tracks_without_nan(name):
         if a.dtype.kind == "f":
             assert np.all(np.isfinite(a[1:]))
     assert np.all((np.asarray(info.confidence) >= 0) & (np.asarray(info.confidence) <= 1))
+    alpha = np.asarray(info.alpha[1:])  # eq. 10's mix: saliency alone, or both cues
+    if name == "saliency":
+        np.testing.assert_array_equal(alpha, 1.0)
+    else:
+        assert np.all((alpha > 0) & (alpha < 1))
 
 
 def test_preset_overrides_and_errors():

@@ -34,14 +34,14 @@ def _one_line_error(capsys, needle):
     assert "Traceback" not in err[0]
 
 
-def test_track_writes_boxes_and_video(seq_dir, tmp_path, capsys):
-    out, video = tmp_path / "boxes.txt", tmp_path / "a.mp4"
-    assert main(["track", str(seq_dir / "Tiny"), "--particles", "32", "--out", str(out), "--video", str(video)]) == 0
+def test_track_writes_boxes(seq_dir, tmp_path, capsys):
+    # the program test_eval_writes_otb_layout runs too (a video records the particles, another
+    # program: test_track_video_draws_the_particles reads one back frame by frame)
+    out = tmp_path / "boxes.txt"
+    assert main(["track", str(seq_dir / "Tiny"), "--particles", "32", "--out", str(out)]) == 0
     lines = out.read_text().splitlines()
     assert len(lines) == 6 and all(len(line.split(",")) == 4 for line in lines)
     assert "AUC" in capsys.readouterr().out
-    cap = cv2.VideoCapture(str(video))
-    assert cap.isOpened() and int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 6
 
 
 def test_eval_writes_otb_layout(seq_dir, tmp_path, capsys):

@@ -97,12 +97,14 @@ def test_full_state_structure_and_no_recompile():
 
 def test_svm_weight_zero_does_not_move_particles():
     """svm_weight = 0: the ASVM learns but does not change the weights, so boxes equal the fused mode's."""
-    clip = synthetic_clip(seed=2, n_frames=9, height=48, width=64, occlusion=None)
-    kw = dict(n_particles=32, chunk=4, grid=12, saliency_grid=8, long_side=40)
-    p = PRM._replace(svm_weight=0.0)
-    _, a = tracker.track(jax.random.key(0), config_for("fused", **kw), p, clip.frames, clip.boxes[0])
-    _, b = tracker.track(jax.random.key(0), config_for("asvm", **kw), p, clip.frames, clip.boxes[0])
+    # SMALL at 96 x 128: the fused and asvm programs of the tests above, not two more compiles
+    clip = synthetic_clip(seed=2, n_frames=16, height=96, width=128, occlusion=None)
+    p = PRM._replace(svm_weight=0.0, learn_min_conf=0.0)  # the ASVM learns from every frame
+    _, a = tracker.track(jax.random.key(0), config_for("fused", **SMALL), p, clip.frames, clip.boxes[0])
+    _, b = tracker.track(jax.random.key(0), config_for("asvm", **SMALL), p, clip.frames, clip.boxes[0])
+    assert bool(np.any(b.learned))  # the ASVM did learn: its weight, not its absence, is what is tested
     # the confidence differs (it includes the ASVM's view), the model-update gate uses it,
-    # so compare only while both updated the same way
+    # so compare only while both updated the same way (here: every frame)
     same = np.cumprod(np.asarray(a.updated) == np.asarray(b.updated)).astype(bool)
+    assert same.sum() >= 8
     np.testing.assert_allclose(np.asarray(a.box)[same], np.asarray(b.box)[same], atol=1e-3)

@@ -124,8 +124,8 @@ def test_no_recompilation_on_second_call(clip):
     with count_compilations() as c:
         track(jax.random.key(9), CFG, PRM._replace(lam=33.0, sigma_pos=0.2), clip.frames[:7], clip.boxes[0])
     assert c["compiles"] == 0
-    with count_compilations() as c:  # a new config does compile (the counter counts)
-        track(jax.random.key(9), CFG.replace(n_particles=24), PRM, clip.frames[:7], clip.boxes[0])
+    with count_compilations() as c:  # the counter counts (a small new program, not a tracker's 5 s compile)
+        jax.jit(lambda x: x * 3 + 1)(np.arange(5.0))
     assert c["compiles"] > 0
 
 
@@ -139,17 +139,13 @@ def test_batch_equals_one_at_a_time(clip):
         np.testing.assert_allclose(ib.box[i], one.box, atol=2e-3)
 
 
-@pytest.mark.parametrize("mode", ["color", "saliency", "fused"])
-def test_modes_alpha(clip, mode):
-    cfg = CFG.replace(likelihood=mode)
-    _, info = track(jax.random.key(0), cfg, PRM, clip.frames[:5], clip.boxes[0])
+def test_fused_mode_mixes_both_cues(clip):
+    # eq. 10's alpha strictly between the cues; the pure modes' alpha (0 for colour, 1 for saliency)
+    # is checked where those programs are compiled anyway (test_tracks_the_synthetic_target,
+    # test_appearance.py::test_every_preset_tracks_without_nan)
+    _, info = track(jax.random.key(0), CFG, PRM, clip.frames[:5], clip.boxes[0])
     alpha = np.asarray(info.alpha[1:])
-    if mode == "color":
-        np.testing.assert_array_equal(alpha, 0.0)
-    elif mode == "saliency":
-        np.testing.assert_array_equal(alpha, 1.0)
-    else:
-        assert np.all((alpha > 0) & (alpha < 1))
+    assert np.all((alpha > 0) & (alpha < 1))
 
 
 def test_tracks_the_synthetic_target():
@@ -161,6 +157,7 @@ def test_tracks_the_synthetic_target():
 
     ev = evaluate(np.asarray(info.box, np.float64), gt)
     assert ev["precision_20"] > 0.9 and ev["auc"] > 0.4
+    np.testing.assert_array_equal(np.asarray(info.alpha[1:]), 0.0)  # the colour mode: eq. 10's alpha is 0
 
 
 _frame_kind = st.sampled_from(["black", "white", "noise", "const"])
