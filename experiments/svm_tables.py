@@ -9,6 +9,13 @@ with the paper's figures beside.
     .venv/bin/python experiments/svm_tables.py [--splits 5] [--rounds 1,16] [--select libsvm|own] [--quick]
     .venv/bin/python experiments/svm_tables.py --pilot [--splits 2]  # the round-size study (training data only)
     .venv/bin/python experiments/svm_tables.py --md-only   # rewrite the markdown from the json
+    .venv/bin/python experiments/svm_tables.py --xla-default  # the same at JAX's default XLA flags
+
+XLA flags. The script raises XLA:CPU's small-while-loop hoisting bound
+(``XLA_HOIST`` below) before JAX starts: the solver's loops then run as one
+compiled kernel each instead of one kernel per operation per trip (up to
+~2x faster fits), with bit-identical results. ``--xla-default`` runs without it and
+writes svm_tables_xla_default.{md,json}, so both are measured and compared.
 
 Writes experiments/results/svm_tables.{md,json}.
 
@@ -45,12 +52,22 @@ import functools
 import json
 import os
 import platform
+import sys
 import time
 from collections import Counter
 from itertools import combinations
 from pathlib import Path
 
-import jax
+# XLA:CPU runs a while loop's body one kernel (thunk) at a time unless the body moves under
+# 1 KiB per trip; this raises that bound so every loop of the SMO solver runs as one compiled
+# kernel: ~2x faster fits, results bit-identical (svm_tables_xla_default.md is the run
+# without it, `--xla-default`). Set before JAX starts its CPU backend.
+XLA_HOIST = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000000"
+XLA_DEFAULT = "--xla-default" in sys.argv
+if not XLA_DEFAULT:
+    os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"), XLA_HOIST]))
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)  # float64 like libsvm / the NumPy baseline (see ASVMClassifier.dtype)
 import jax.numpy as jnp  # noqa: E402
@@ -329,7 +346,8 @@ def _meta(nsplit, t_all, load0, extra=None):
              node=platform.node(), cores=len(os.sched_getaffinity(0)), python=platform.python_version(),
              jax=jax.__version__, numpy=np.__version__, sklearn=sklearn.__version__, splits=nsplit,
              l=L_THRESH, n_iter=N_ITER, final_iter=FINAL_ITER, tol=TOL, grid_linear=C_LIN,
-             grid_rbf=[C_RBF, P_RBF], total_seconds=time.perf_counter() - t_all)
+             grid_rbf=[C_RBF, P_RBF], total_seconds=time.perf_counter() - t_all,
+             xla_flags=os.environ.get("XLA_FLAGS", ""))
     m.update(extra or {})
     return m
 
@@ -346,12 +364,19 @@ def main():
                     help="(C, p) for ASVM: libsvm's validation choice (default) or ASVM's own streamed grid")
     ap.add_argument("--reps", type=int, default=2, help="timed ASVM fits after the compiling one (median)")
     ap.add_argument("--md-only", action="store_true", help="rewrite the markdown from the json")
+    ap.add_argument("--xla-default", action="store_true",
+                    help="JAX's default XLA flags (no loop hoisting); writes svm_tables_xla_default.{md,json}")
     args = ap.parse_args()
-    path = OUT / "svm_tables.json"
+    path = OUT / ("svm_tables_xla_default.json" if args.xla_default else "svm_tables.json")
     old = json.loads(path.read_text()) if path.exists() else {}
     if args.md_only:
-        write_md(old)
+        write_md(old, path.with_suffix(".md"))
         return
+    main_json = OUT / "svm_tables.json"
+    if args.xla_default and "pilot" not in old and main_json.exists():  # the round-size study's choice
+        pilot = json.loads(main_json.read_text()).get("pilot")
+        if pilot:
+            old["pilot"] = pilot
     nsplit = 1 if args.quick else args.splits
     keys = list(SIZES) if not args.only else [tuple(k.split(":")) for k in args.only.split(",")]
     if args.rounds:
@@ -389,7 +414,7 @@ def main():
                                                      "reps": args.reps}), results=results)
     OUT.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(old, indent=1))
-    write_md(old)
+    write_md(old, path.with_suffix(".md"))
 
 
 def _cpu():
@@ -432,7 +457,18 @@ def _pilot_md(pilot):
     return L
 
 
-def write_md(d):
+def _xla_md(meta):
+    flags = meta.get("xla_flags", "")
+    if XLA_HOIST.split("=", 1)[1] in flags:
+        return (f"XLA flags: `XLA_FLAGS={flags}`: XLA:CPU runs each while loop of the solver as one compiled "
+                "kernel instead of one kernel per operation per trip (its default hoists only loops whose body "
+                "moves under 1 KiB); the fits' results are bit-identical to JAX's defaults, and faster (the same tables at "
+                "the defaults, `--xla-default`: svm_tables_xla_default.md; compare each row's times).\n")
+    return (f"XLA flags: JAX's defaults (`XLA_FLAGS={flags!r}`; run with `--xla-default`). The main tables "
+            "(svm_tables.md) run with XLA:CPU's loop hoisting raised, see there.\n")
+
+
+def write_md(d, path=None):
     L = ["# Tables 1-2 reproduced: ASVM vs Online (Cauwenberghs-Poggio) vs batch libsvm\n"]
     if "results" in d:
         meta, results = d["meta"], d["results"]
@@ -443,6 +479,7 @@ def write_md(d):
               f"Total run {meta['total_seconds']:.0f} s; load average {meta['load_avg_start'][0]:.1f} at the start, "
               f"{meta['load_avg_end'][0]:.1f} at the end (the cores are shared with other jobs, so times are noisy; "
               "compare ratios within a row, measured in the same run).\n",
+              _xla_md(meta),
               "Setup: features standardised on the training split; the training set is streamed in order. ASVM "
               f"(`jaxsal.svm.ASVMClassifier`): one Algorithm 2 round per k samples of each one-vs-one pair's stream "
               f"(k = {' and '.join(map(str, ks))}; k = 1 is the paper literally), each round retrained by "
@@ -528,7 +565,7 @@ def write_md(d):
     if "pilot" in d:
         L += _pilot_md(d["pilot"])
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "svm_tables.md").write_text("\n".join(L) + "\n")
+    (path or OUT / "svm_tables.md").write_text("\n".join(L) + "\n")
 
 
 if __name__ == "__main__":

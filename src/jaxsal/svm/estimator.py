@@ -45,6 +45,17 @@ slow ones in ever smaller batches (``jaxsal.svm.core``'s batching rule).
 Round counts are bucketed (at least 8, powers of two, then multiples of
 64) so that streams of nearby lengths share a compilation; the padding
 rounds are empty rounds.
+
+On CPU, XLA runs a while loop one kernel per operation per trip unless its
+body moves under 1 KiB, so an SMO update on a 256-slot buffer costs ~25
+small kernel launches (~2.5 us). Starting Python with
+``XLA_FLAGS=--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000000``
+makes XLA:CPU emit every while loop as one kernel: fits are up to ~2x
+faster (linear BUPA liver 39.5 -> 21.3 ms; letter's 325 pairs unchanged)
+with bit-identical results (``experiments/svm_tables.py`` runs with it and
+measures both). It is a process-wide setting, read when JAX starts its CPU
+backend, so the library does not set it; on the tracker (640x360, N = 256)
+it made no difference beyond the machine's noise.
 """
 
 from __future__ import annotations
