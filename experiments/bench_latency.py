@@ -67,7 +67,8 @@ def environment() -> dict:
             "numpy": np.__version__, "opencv": cv2.__version__, "jaxsal": jaxsal.__version__,
             "source": source + (" + uncommitted changes in src/" if dirty else ""),
             "loadavg_start": [round(x, 2) for x in os.getloadavg()], "cpus": os.cpu_count(), "nice": os.nice(0),
-            "command": " ".join(["experiments/peers/.venv/bin/python", "experiments/bench_latency.py", *sys.argv[1:]])}
+            "command": " ".join(["experiments/peers/.venv/bin/python", "experiments/bench_latency.py", *sys.argv[1:]]),
+            "xla_flags": os.environ.get("XLA_FLAGS", "")}
 
 
 def percentiles(ms: list[float]) -> dict:
@@ -190,8 +191,14 @@ def main() -> None:
     ap.add_argument("--passes", type=int, default=6, help="timed passes over the sequence (default 6)")
     ap.add_argument("--mode", default="full", help="jaxsal preset (default full)")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--xla-default", action="store_true",
+                    help="JAX's default XLA flags, without jaxsal.xla_flags.apply() (writes bench_latency.xla_default.*)")
     args = ap.parse_args()
     passes = 2 if args.quick else args.passes
+    if not args.xla_default:  # as the jaxsal command does, before JAX starts its backend
+        from jaxsal import xla_flags
+
+        xla_flags.apply()
 
     env = environment()
     import jaxsal
@@ -230,7 +237,7 @@ def main() -> None:
     res["environment"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
     out = Path("/tmp") if args.quick else HERE / "results"
     out.mkdir(parents=True, exist_ok=True)
-    stem = "bench_latency" if args.mode == "full" else f"bench_latency.{args.mode}"
+    stem = ("bench_latency" if args.mode == "full" else f"bench_latency.{args.mode}") + (".xla_default" if args.xla_default else "")
     (out / f"{stem}.json").write_text(json.dumps(res, indent=1) + "\n")
     (out / f"{stem}.md").write_text(markdown(res))
     print(markdown(res))
@@ -255,6 +262,10 @@ def markdown(r: dict) -> str:
         f"{r['sequence']} {r['frame_size']}, {r['frames_per_pass']} frames a pass, mode `{r['mode']}`, "
         f"N = {r['n_particles']}; {r['timed_passes']} timed passes after a warm-up pass, jaxsal and CSRT alternating "
         "pass by pass in one process; frames decoded to BGR before timing.", "",
+        ("XLA flags: `XLA_FLAGS=" + e.get("xla_flags", "") + "` (`jaxsal.xla_flags.apply()`, as the `jaxsal` command "
+         "does: XLA:CPU runs the step's small loops as one kernel each; bench_latency.xla_default.md is the same run at "
+         "JAX's defaults, `--xla-default`)." if "xla_backend_extra_options" in e.get("xla_flags", "") else
+         "XLA flags: JAX's defaults (`--xla-default`; bench_latency.md runs with `jaxsal.xla_flags.apply()`)."), "",
         f"Compile (first `init` + `update` on a new frame size): {r['compile_seconds_first_init_and_update']:.1f} s.", "",
         "| per frame, ms | wall p50 | wall p90 | wall p99 | wall max | CPU p50 | CPU p99 | frames |",
         "|---|---|---|---|---|---|---|---|",

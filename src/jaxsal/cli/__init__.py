@@ -38,7 +38,15 @@ def _version() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``jaxsal`` console script; returns the exit status."""
+    """Entry point of the ``jaxsal`` console script; returns the exit status.
+
+    Called as the console script (``argv`` None), it first raises XLA:CPU's
+    small-loop bound (:func:`jaxsal.xla_flags.apply`: faster, same results)
+    unless ``XLA_FLAGS`` sets backend options already."""
+    if argv is None:
+        from jaxsal import xla_flags
+
+        xla_flags.apply()
     args = build_parser().parse_args(argv)
     from jaxsal.io import DataError
 

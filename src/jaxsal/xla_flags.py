@@ -1,0 +1,58 @@
+"""XLA:CPU settings that make jaxsal's programs faster without changing a result.
+
+XLA's CPU backend runs a while loop's body one kernel launch per operation
+per trip unless the body moves less than ``xla_cpu_small_while_loop_byte_threshold``
+bytes (default 1 KiB), in which case the whole loop is one compiled kernel.
+jaxsal's step has several small loops inside each frame (the ASVM's SMO
+updates, the rolled threefry loops of the particle noise, binary searches),
+each a few dozen launches per trip. Raising the bound to 64 KiB runs them as
+one kernel each while the frame loop itself (megabytes per trip) stays
+launch by launch with XLA's intra-op threads. Measured on 2 EPYC cores,
+``full`` at N = 256 on 640x360 frames: ``jaxsal.Tracker.update`` p50 4.1-4.7
+instead of 5.7-6.7 ms, ``track`` 10-16 % more frames per second, boxes bit
+for bit the same (experiments/results/bench_latency.md; a larger bound, 1 MiB,
+was slower than the default).
+
+The setting is process-wide and read once, when JAX starts its CPU backend
+(the first computation), so a library cannot set it for its caller: the
+``jaxsal`` command applies it at start (unless ``XLA_FLAGS`` already sets
+backend options); in your own program call :func:`apply` before the first
+JAX computation, or export the flag::
+
+    export XLA_FLAGS=--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=65536
+
+Example:
+    >>> from jaxsal import xla_flags
+    >>> env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    >>> xla_flags.apply(env), env["XLA_FLAGS"].split()[-1] == xla_flags.SMALL_LOOPS
+    (True, True)
+    >>> xla_flags.apply(env)  # already there: nothing added
+    False
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import MutableMapping
+
+__all__ = ["SMALL_LOOPS", "apply"]
+
+SMALL_LOOPS = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=65536"
+
+
+def apply(environ: MutableMapping[str, str] | None = None) -> bool:
+    """Add :data:`SMALL_LOOPS` to ``XLA_FLAGS`` in ``environ`` (default ``os.environ``).
+
+    Nothing is added if ``XLA_FLAGS`` already sets ``xla_backend_extra_options``
+    (a second occurrence would replace the caller's). It takes effect only if
+    JAX has not started its CPU backend yet.
+
+    Returns:
+        True if the flag was added.
+    """
+    env = os.environ if environ is None else environ
+    flags = env.get("XLA_FLAGS", "")
+    if "xla_backend_extra_options" in flags:
+        return False
+    env["XLA_FLAGS"] = f"{flags} {SMALL_LOOPS}".strip()
+    return True

@@ -1,0 +1,68 @@
+"""jaxsal.xla_flags: the small-loop bound is added only where the caller set no backend options,
+the console script applies it, and the tracker's boxes are bit for bit the same with it."""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+
+from jaxsal import xla_flags
+from jaxsal.config import TrackerConfig
+from jaxsal.params import TrackerParams
+from jaxsal.synthetic import synthetic_clip
+from jaxsal.tracker import track
+
+# test_tracker.py's config and clip: the in-process program is compiled there already
+CFG = TrackerConfig(n_particles=32, chunk=4, grid=12, saliency_grid=8, long_side=40)
+
+CHILD = """
+import json, sys
+import jax, numpy as np
+from jaxsal.config import TrackerConfig
+from jaxsal.params import TrackerParams
+from jaxsal.synthetic import synthetic_clip
+from jaxsal.tracker import track
+clip = synthetic_clip(seed=3, n_frames=11, height=48, width=64, occlusion=None)
+cfg = TrackerConfig(n_particles=32, chunk=4, grid=12, saliency_grid=8, long_side=40)
+_, info = track(jax.random.key(0), cfg, TrackerParams(), clip.frames, clip.boxes[0])
+print(json.dumps({"flags": __import__("os").environ.get("XLA_FLAGS", ""), "box": np.asarray(info.box).tolist()}))
+"""
+
+
+def test_apply_adds_once_and_keeps_the_callers_backend_options():
+    env = {}
+    assert xla_flags.apply(env) and env["XLA_FLAGS"] == xla_flags.SMALL_LOOPS
+    assert not xla_flags.apply(env) and env["XLA_FLAGS"] == xla_flags.SMALL_LOOPS
+    env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
+    assert xla_flags.apply(env)
+    assert env["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=4 {xla_flags.SMALL_LOOPS}"
+    mine = {"XLA_FLAGS": "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=0"}
+    assert not xla_flags.apply(mine)
+    assert mine["XLA_FLAGS"] == "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=0"
+
+
+def test_the_console_script_applies_it_and_boxes_are_unchanged():
+    # In a fresh process the flag is read when JAX starts its backend; this process's JAX may run
+    # with either setting (the suite does not set it), so compare against the child that has it.
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    xla_flags.apply(env)
+    out = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    child = json.loads(out.stdout.strip().splitlines()[-1])
+    assert xla_flags.SMALL_LOOPS in child["flags"]
+    assert "xla_backend_extra_options" not in os.environ.get("XLA_FLAGS", "")  # this process runs the defaults
+    clip = synthetic_clip(seed=3, n_frames=11, height=48, width=64, occlusion=None)
+    _, info = track(jax.random.key(0), CFG, TrackerParams(), clip.frames, clip.boxes[0])
+    np.testing.assert_array_equal(np.asarray(child["box"], np.float32), np.asarray(info.box))
+    # the console script (argv None) adds it; main(argv) from a program does not touch the environment
+    code = ("import os, sys; sys.argv = ['jaxsal', '--version']\n"
+            "from jaxsal.cli import main\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "print('FLAGS=' + os.environ.get('XLA_FLAGS', ''))")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert f"FLAGS={xla_flags.SMALL_LOOPS}" in out.stdout
