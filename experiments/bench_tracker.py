@@ -43,6 +43,13 @@ import os
 # threads on the oversubscribed 2 cores made them ~400x slower in
 # bench_features. One thread is the fast, fair setting; XLA does not use it.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# As the jaxsal command does (jaxsal.xla_flags): XLA:CPU runs the step's small loops as one kernel
+# each, same boxes. --xla-default: JAX's defaults, written to bench_tracker.xla_default.{md,json}.
+XLA_DEFAULT = "--xla-default" in __import__("sys").argv
+if not XLA_DEFAULT:
+    from jaxsal import xla_flags as _xla_flags
+
+    _xla_flags.apply()
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
@@ -441,6 +448,10 @@ def write_md(res: dict, path: Path):
       f"{res['script_seconds']:.0f} s (the end figure includes this script's own ~1-2). Source at {res['git']['head']}"
       + (f" (uncommitted: {'; '.join(res['git']['src_modified_in_tree'])})" if res['git']['src_modified_in_tree'] else "")
       + ". NumPy with OPENBLAS_NUM_THREADS=1.\n")
+    fl = res.get("xla_flags", "")
+    a(f"XLA flags: `XLA_FLAGS={fl}` (`jaxsal.xla_flags.apply()`, as the `jaxsal` command does; "
+      "bench_tracker.xla_default.md: the same at JAX's defaults, `--xla-default`).\n" if "xla_backend_extra_options" in fl
+      else "XLA flags: JAX's defaults (`--xla-default`; bench_tracker.md runs with `jaxsal.xla_flags.apply()`).\n")
     if res["src_changed_during_run"]:
         a("**Warning:** tracked source files changed while this ran (other work in the tree); see the JSON's "
           "`git` / `git_end`.\n")
@@ -567,6 +578,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true",
                     help=f"smoke test: few repeats, {QUICK_CONFIGS} configurations, {QUICK_FRAMES} frames, results to /tmp")
+    ap.add_argument("--xla-default", action="store_true", help="JAX's default XLA flags (no jaxsal.xla_flags.apply())")
     args = ap.parse_args()
     t_start = time.perf_counter()
     load_start = [round(x, 2) for x in os.getloadavg()]
@@ -577,6 +589,7 @@ def main():
            "versions": {"python": platform.python_version(), "jax": jax.__version__, "jaxlib": jaxlib.__version__,
                         "numpy": np.__version__, "opencv": cv2.__version__},
            "jax_devices": [str(d) for d in jax.devices()], "load_avg_start": load_start, "git": git_state(),
+           "xla_flags": os.environ.get("XLA_FLAGS", ""),
            "targets": {"fps_n256": TARGET_FPS, "ratio_vs_numpy": TARGET_RATIO, "first_compile_s": TARGET_COMPILE_S}}
     print(f"{res['date_utc']} {res['machine']['cpu']} x{os.cpu_count()} load {load_start}", flush=True)
     seq = datasets.load_sequence(OTB / SEQ)
@@ -650,9 +663,10 @@ def main():
     res["script_seconds"] = time.perf_counter() - t_start
     out = Path("/tmp") if args.quick else OUT
     out.mkdir(parents=True, exist_ok=True)
-    (out / "bench_tracker.json").write_text(json.dumps(res, indent=1))
-    write_md(res, out / "bench_tracker.md")
-    print(f"wrote {out}/bench_tracker.{{md,json}} in {res['script_seconds']:.0f} s; load end {res['load_avg_end']}")
+    stem = "bench_tracker.xla_default" if args.xla_default else "bench_tracker"
+    (out / f"{stem}.json").write_text(json.dumps(res, indent=1))
+    write_md(res, out / f"{stem}.md")
+    print(f"wrote {out}/{stem}.{{md,json}} in {res['script_seconds']:.0f} s; load end {res['load_avg_end']}")
 
 
 if __name__ == "__main__":

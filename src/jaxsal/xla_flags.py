@@ -8,10 +8,13 @@ updates, the rolled threefry loops of the particle noise, binary searches),
 each a few dozen launches per trip. Raising the bound to 64 KiB runs them as
 one kernel each while the frame loop itself (megabytes per trip) stays
 launch by launch with XLA's intra-op threads. Measured on 2 EPYC cores,
-``full`` at N = 256 on 640x360 frames: ``jaxsal.Tracker.update`` p50 4.1-4.7
-instead of 5.7-6.7 ms, ``track`` 10-16 % more frames per second, boxes bit
-for bit the same (experiments/results/bench_latency.md; a larger bound, 1 MiB,
-was slower than the default).
+``full`` at N = 256 on 640x360 frames, runs alternating with and without:
+``jaxsal.Tracker.update`` ~10 % less CPU per call (p50 4.07-4.95 against
+4.67-5.34 ms in eight short runs; bench_latency.md: 5.87 / 4.24 against
+5.10 / 5.13 ms), chunked ``track`` between 5 % slower and 16 % faster
+(bench_tracker.md 205 against 214 FPS; a synthetic clip 167-185 against
+140-166 FPS): a small gain at best on this machine's noise. Boxes are bit
+for bit the same. A larger bound, 1 MiB, was slower than the default.
 
 The setting is process-wide and read once, when JAX starts its CPU backend
 (the first computation), so a library cannot set it for its caller: the
