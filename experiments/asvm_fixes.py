@@ -108,14 +108,12 @@ def child(variant, data, seeds, out):
     seqs = datasets.list_sequences(data)
     cfg, prm = presets.preset("full")
     auc = np.zeros((len(seqs), len(seeds)))
-    fps = np.zeros_like(auc)
     for j, s in enumerate(seqs):
         for k, seed in enumerate(seeds):
             res = run_sequence(jax.random.key(seed), cfg, prm, s, s.init_box)
             auc[j, k] = metrics.evaluate(res.boxes, s.groundtruth, res.frame_times)["auc"]
-            fps[j, k] = res.fps
         print(f"{variant} {s.name:28s} AUC {auc[j].mean():.3f} {np.round(auc[j], 3)}", flush=True)
-    Path(out).write_text(json.dumps(dict(targets=[s.name for s in seqs], auc=auc.tolist(), fps=fps.tolist())))
+    Path(out).write_text(json.dumps(dict(targets=[s.name for s in seqs], auc=auc.tolist())))
 
 
 def main(argv=None):
@@ -130,8 +128,6 @@ def main(argv=None):
     import jax
     import numpy as np
 
-    from jaxsal.sweep import cross_validate
-
     load0, t0 = os.getloadavg(), time.time()
     runs = {}
     for variant in ("fixed", "legacy"):
@@ -142,14 +138,13 @@ def main(argv=None):
         tmp.unlink()
     names = runs["fixed"]["targets"]
     auc = np.array([runs[v]["auc"] for v in ("fixed", "legacy")])  # (2, targets, seeds)
-    cv = cross_validate(auc.mean(axis=2), names, k=5, seed=0)
     rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")),
                platform.processor())
     res = dict(date=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"), git=rev, cpu=cpu,
                python=platform.python_version(), jax=jax.__version__, load_start=load0, load_end=os.getloadavg(),
                seconds=time.time() - t0, seeds=a.seeds, targets=names, variants=["fixed", "legacy"],
-               auc=auc.tolist(), cv=cv.as_dict())
+               auc=auc.tolist())
     (OUT / "asvm_fixes.json").write_text(json.dumps(res, indent=1))
     text = render(res)
     print(text)

@@ -43,13 +43,6 @@ import os
 # threads on the oversubscribed 2 cores made them ~400x slower in
 # bench_features. One thread is the fast, fair setting; XLA does not use it.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-# As the jaxsal command does (jaxsal.xla_flags): XLA:CPU runs the step's small loops as one kernel
-# each, same boxes. --xla-default: JAX's defaults, written to bench_tracker.xla_default.{md,json}.
-XLA_DEFAULT = "--xla-default" in __import__("sys").argv
-if not XLA_DEFAULT:
-    from jaxsal import xla_flags as _xla_flags
-
-    _xla_flags.apply()
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
@@ -70,7 +63,7 @@ import jaxlib  # noqa: E402
 import numpy as np  # noqa: E402
 from jax import lax  # noqa: E402
 
-from jaxsal import appearance, datasets, kernel, presets  # noqa: E402
+from jaxsal import appearance, datasets, kernel, presets, xla_flags  # noqa: E402
 from jaxsal.color import hsi_bin_indices, rgb_to_hsi  # noqa: E402
 from jaxsal.config import TrackerConfig  # noqa: E402
 from jaxsal.histogram import bhattacharyya, box_histograms, saliency_bin_indices  # noqa: E402
@@ -578,8 +571,11 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true",
                     help=f"smoke test: few repeats, {QUICK_CONFIGS} configurations, {QUICK_FRAMES} frames, results to /tmp")
-    ap.add_argument("--xla-default", action="store_true", help="JAX's default XLA flags (no jaxsal.xla_flags.apply())")
+    ap.add_argument("--xla-default", action="store_true",
+                    help="JAX's default XLA flags (no jaxsal.xla_flags.apply()): bench_tracker.xla_default.{md,json}")
     args = ap.parse_args()
+    if not args.xla_default:  # as the jaxsal command does, before JAX starts its backend (jax.devices() below)
+        xla_flags.apply()
     t_start = time.perf_counter()
     load_start = [round(x, 2) for x in os.getloadavg()]
     rep_run, rep_prof = (2, 3) if args.quick else (5, 10)

@@ -12,7 +12,7 @@ with the paper's figures beside.
     .venv/bin/python experiments/svm_tables.py --xla-default  # the same at JAX's default XLA flags
 
 XLA flags. The script raises XLA:CPU's small-while-loop hoisting bound
-(``XLA_HOIST`` below) before JAX starts: the solver's loops then run as one
+(``XLA_HOIST_BYTES`` below) before JAX starts: the solver's loops then run as one
 compiled kernel each instead of one kernel per operation per trip (up to
 ~2x faster fits), with bit-identical results. ``--xla-default`` runs without it and
 writes svm_tables_xla_default.{md,json}, so both are measured and compared.
@@ -52,22 +52,12 @@ import functools
 import json
 import os
 import platform
-import sys
 import time
 from collections import Counter
 from itertools import combinations
 from pathlib import Path
 
-# XLA:CPU runs a while loop's body one kernel (thunk) at a time unless the body moves under
-# 1 KiB per trip; this raises that bound so every loop of the SMO solver runs as one compiled
-# kernel: ~2x faster fits, results bit-identical (svm_tables_xla_default.md is the run
-# without it, `--xla-default`). Set before JAX starts its CPU backend.
-XLA_HOIST = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000000"
-XLA_DEFAULT = "--xla-default" in sys.argv
-if not XLA_DEFAULT:
-    os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"), XLA_HOIST]))
-
-import jax  # noqa: E402
+import jax
 
 jax.config.update("jax_enable_x64", True)  # float64 like libsvm / the NumPy baseline (see ASVMClassifier.dtype)
 import jax.numpy as jnp  # noqa: E402
@@ -75,7 +65,7 @@ import numpy as np  # noqa: E402
 import sklearn  # noqa: E402
 from sklearn.svm import SVC  # noqa: E402
 
-from jaxsal import svm  # noqa: E402
+from jaxsal import svm, xla_flags  # noqa: E402
 from jaxsal.svm.online import OnlineSVC  # noqa: E402
 
 UCI = Path(__file__).resolve().parents[2] / "shared" / "data" / "uci"
@@ -114,6 +104,10 @@ C_LIN = [0.1, 1.0, 10.0, 100.0]
 C_RBF = [1.0, 10.0, 20.0, 100.0]
 P_RBF = [0.01, 0.025, 0.05, 0.1]
 L_THRESH = 4.0
+# XLA:CPU runs a while loop's body one kernel (thunk) at a time unless the body moves under
+# 1 KiB per trip; this bound makes every loop of the SMO solver one compiled kernel: ~2x faster
+# fits, results bit-identical (svm_tables_xla_default.md is the run without it, `--xla-default`).
+XLA_HOIST_BYTES = 10**9
 K_REC = 64  # recommended samples per retraining round: the --pilot choice (module docstring)
 PILOT_K = (1, 4, 16, 64)
 N_ITER, FINAL_ITER, TOL = 2000, 20000, 1e-3  # SMO caps per round / final retraining; rounds stop at tol
@@ -367,6 +361,8 @@ def main():
     ap.add_argument("--xla-default", action="store_true",
                     help="JAX's default XLA flags (no loop hoisting); writes svm_tables_xla_default.{md,json}")
     args = ap.parse_args()
+    if not args.xla_default:  # before JAX starts its CPU backend
+        xla_flags.apply(threshold=XLA_HOIST_BYTES)
     path = OUT / ("svm_tables_xla_default.json" if args.xla_default else "svm_tables.json")
     old = json.loads(path.read_text()) if path.exists() else {}
     if args.md_only:
@@ -459,7 +455,7 @@ def _pilot_md(pilot):
 
 def _xla_md(meta):
     flags = meta.get("xla_flags", "")
-    if XLA_HOIST.split("=", 1)[1] in flags:
+    if xla_flags.small_loops(XLA_HOIST_BYTES) in flags:
         return (f"XLA flags: `XLA_FLAGS={flags}`: XLA:CPU runs each while loop of the solver as one compiled "
                 "kernel instead of one kernel per operation per trip (its default hoists only loops whose body "
                 "moves under 1 KiB); the fits' results are bit-identical to JAX's defaults, and faster (the same tables at "

@@ -38,17 +38,27 @@ from __future__ import annotations
 import os
 from collections.abc import MutableMapping
 
-__all__ = ["SMALL_LOOPS", "apply"]
+__all__ = ["SMALL_LOOP_BYTES", "SMALL_LOOPS", "apply", "small_loops"]
 
-SMALL_LOOPS = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=65536"
+SMALL_LOOP_BYTES = 65536
 
 
-def apply(environ: MutableMapping[str, str] | None = None) -> bool:
-    """Add :data:`SMALL_LOOPS` to ``XLA_FLAGS`` in ``environ`` (default ``os.environ``).
+def small_loops(threshold: int = SMALL_LOOP_BYTES) -> str:
+    """The ``XLA_FLAGS`` entry that sets XLA:CPU's small-while-loop bound to ``threshold`` bytes."""
+    return f"--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold={int(threshold)}"
+
+
+SMALL_LOOPS = small_loops()
+
+
+def apply(environ: MutableMapping[str, str] | None = None, *, threshold: int = SMALL_LOOP_BYTES) -> bool:
+    """Add :func:`small_loops` ``(threshold)`` to ``XLA_FLAGS`` in ``environ`` (default ``os.environ``).
 
     Nothing is added if ``XLA_FLAGS`` already sets ``xla_backend_extra_options``
     (a second occurrence would replace the caller's). It takes effect only if
-    JAX has not started its CPU backend yet.
+    JAX has not started its CPU backend yet. ``threshold``: 64 KiB suits the
+    tracker; the ASVM's streamed fits, all loops, gain most from 10**9
+    (``experiments/svm_tables.py``).
 
     Returns:
         True if the flag was added.
@@ -57,5 +67,5 @@ def apply(environ: MutableMapping[str, str] | None = None) -> bool:
     flags = env.get("XLA_FLAGS", "")
     if "xla_backend_extra_options" in flags:
         return False
-    env["XLA_FLAGS"] = f"{flags} {SMALL_LOOPS}".strip()
+    env["XLA_FLAGS"] = f"{flags} {small_loops(threshold)}".strip()
     return True
