@@ -188,3 +188,31 @@ def test_bhattacharyya_symmetric_in_unit_interval(seed, m):
     assert a == b and 0.0 <= a <= 1.0
     d1, d2 = float(bhattacharyya_distance(p, q)), float(bhattacharyya_distance(q, p))
     assert d1 == d2 and 0.0 <= d1 <= 1.0
+
+
+def test_narrow_bin_maps_give_the_same_histograms(natural):
+    """The kernel stores bin maps as uint8 / uint16 (kernel.bin_dtype); the histograms widen each
+    gathered index, so they equal those of the int32 map."""
+    from jaxsal.histogram import box_cell_sums
+
+    boxes = jnp.array([[80.0, 60.0, 50.0, 40.0], [5.0, 110.0, 30.0, 30.0], [150.0, 10.0, 60.0, 70.0]])
+    wide, narrow = jnp.asarray(natural, jnp.int32), jnp.asarray(natural, jnp.uint8)
+    for ring in (None, 1.6):
+        np.testing.assert_array_equal(np.asarray(box_histograms(narrow, boxes, n_bins=256, ring=ring)),
+                                      np.asarray(box_histograms(wide, boxes, n_bins=256, ring=ring)))
+    cells = functools.partial(box_cell_sums, n_bins=256, grid=16, cells=2)
+    np.testing.assert_array_equal(np.asarray(jax.vmap(cells, (None, 0))(narrow, boxes)),
+                                  np.asarray(jax.vmap(cells, (None, 0))(wide, boxes)))
+
+
+@pytest.mark.parametrize("color_bins, dtype", [((8, 8, 4), np.uint8), ((16, 16, 4), np.uint16)])
+def test_kernel_bin_map_dtype(color_bins, dtype):
+    from jaxsal import kernel
+    from jaxsal.presets import preset
+
+    frames = textured_image(3, 24, 32)[None]
+    config, params = preset("color", n_particles=8, color_bins=color_bins, gradient_bins=4)
+    feats = jax.jit(kernel.build(config, (24, 32)).features)(params, frames)
+    assert feats.bins.dtype == dtype and feats.orientation.dtype == np.uint8
+    want = hsi_bin_indices(rgb_to_hsi(frames[0]), color_bins)
+    np.testing.assert_array_equal(np.asarray(feats.bins[0]), np.asarray(want))

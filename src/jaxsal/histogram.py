@@ -180,7 +180,7 @@ def box_histogram(bin_map: ArrayLike, box: ArrayLike, *, n_bins: int, grid: int 
     height, width = bin_map.shape
     flat, inside = _sample_indices(box, jnp.asarray(offsets), height, width)
     w = jnp.where(inside, jnp.asarray(weights), 0.0)
-    idx = bin_map.reshape(-1)[flat]
+    idx = bin_map.reshape(-1)[flat].astype(jnp.int32)
     hist = jax.ops.segment_sum(w, idx, num_segments=int(n_bins), indices_are_sorted=False)
     total = jnp.sum(w)
     # double-where safe division: no NaN (nor NaN gradient) for an empty box
@@ -221,7 +221,7 @@ def box_cell_sums(
     w = jnp.where(inside, jnp.asarray(weights), 0.0)
     if weight_map is not None:
         w = w * jnp.asarray(weight_map, jnp.float32).reshape(-1)[flat]
-    idx = jnp.asarray(cell) * int(n_bins) + bin_map.reshape(-1)[flat]
+    idx = jnp.asarray(cell) * int(n_bins) + bin_map.reshape(-1)[flat].astype(jnp.int32)
     sums = jax.ops.segment_sum(w, idx, num_segments=int(cells) ** 2 * int(n_bins), indices_are_sorted=False)
     return sums.reshape(int(cells) ** 2, int(n_bins))
 

@@ -97,7 +97,7 @@ from jaxsal.params import TrackerParams
 from jaxsal.saliency import downsample, saliency_components, working_factor
 from jaxsal.state import Features, Info, TrackerState
 
-__all__ = ["Kernel", "build", "initial_info"]
+__all__ = ["Kernel", "build", "bin_dtype", "initial_info"]
 
 
 class Kernel(NamedTuple):
@@ -142,15 +142,25 @@ def build(config: TrackerConfig, frame_hw: tuple[int, int]) -> Kernel:
 # --------------------------------------------------------------------------- features
 
 
+def bin_dtype(n_bins: int) -> jnp.dtype:
+    """The narrowest unsigned integer type that holds bin indices ``[0, n_bins)``: the
+    full-resolution bin maps are stored in it (``uint8`` for the default 256 colour
+    bins), a quarter of the memory of ``int32`` for the features program to write,
+    a chunk of frames to hold and the step's per-sample gathers to read; the
+    histograms widen each gathered index to ``int32``, so the results are the same."""
+    return jnp.dtype(jnp.uint8) if n_bins <= 256 else jnp.dtype(jnp.uint16) if n_bins <= 65536 else jnp.dtype(jnp.int32)
+
+
 def _color_maps(config: TrackerConfig, frame: jax.Array):
     """HSI bin map and, with the shape cue, gradient orientation bins and magnitudes, at the colour resolution."""
     k = appearance.color_factor(config, frame.shape[0], frame.shape[1])
     rgb = downsample(frame, k) if k > 1 else frame
-    bins = hsi_bin_indices(rgb_to_hsi(rgb), config.color_bins)
+    bins = hsi_bin_indices(rgb_to_hsi(rgb), config.color_bins).astype(bin_dtype(config.n_color))
     gray = channel_mean(to_float_image(rgb)) if (config.gradient_bins or config.cf_size) else None
     ori = mag = None
     if config.gradient_bins:
         ori, mag = orientation_bins(gray, config.gradient_bins)
+        ori = ori.astype(bin_dtype(config.gradient_bins))
     return bins, ori, mag, (gray if config.cf_size else None)
 
 

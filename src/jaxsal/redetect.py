@@ -12,11 +12,28 @@ model cannot follow.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 from jax import lax
 
 __all__ = ["saliency_peaks", "candidate_boxes"]
+
+
+def _max_filter(s: jax.Array, radius: int) -> jax.Array:
+    """The maximum over each pixel's ``(2 radius + 1)^2`` neighbourhood (``-inf`` beyond the edges).
+
+    Separable: the maximum of shifted rows, then of shifted columns, which XLA
+    fuses into two elementwise loops; ``lax.reduce_window`` computes the same
+    (max is exact) in a scalar loop of ``(2 radius + 1)^2`` reads per pixel,
+    0.25 ms for a 72x128 map on XLA:CPU against ~0.01 ms for this.
+    """
+    height, width = s.shape
+    size = 2 * radius + 1
+    p = jnp.pad(s, radius, constant_values=-jnp.inf)
+    rows = functools.reduce(jnp.maximum, [p[i:i + height, :] for i in range(size)])
+    return functools.reduce(jnp.maximum, [rows[:, j:j + width] for j in range(size)])
 
 
 def saliency_peaks(saliency: jax.Array, k: int, *, radius: int = 2) -> tuple[jax.Array, jax.Array]:
@@ -38,8 +55,7 @@ def saliency_peaks(saliency: jax.Array, k: int, *, radius: int = 2) -> tuple[jax
     """
     s = jnp.asarray(saliency, jnp.float32)
     height, width = s.shape
-    size = 2 * radius + 1
-    local_max = lax.reduce_window(s, -jnp.inf, lax.max, (size, size), (1, 1), "SAME")
+    local_max = _max_filter(s, radius)
     is_peak = (s >= local_max) & (s > 0)
     scored = jnp.where(is_peak, s, -jnp.inf).reshape(-1)
     k_eff = min(k, height * width)

@@ -49,10 +49,11 @@ class Features(NamedTuple):
     """Frame-only features (no dependence on ``TrackerParams`` except ``pft_sigma``).
 
     Attributes:
-      bins: ``(Hc, Wc)`` int32 HSI bin map (``Hc = H`` unless ``color_long_side``).
+      bins: ``(Hc, Wc)`` HSI bin map (``Hc = H`` unless ``color_long_side``), the narrowest
+        unsigned type that holds the bins (:func:`jaxsal.kernel.bin_dtype`: ``uint8`` for 256).
       saliency: ``(3, h, w)`` float32 ``(S_c, S_I, S_M)`` at the working size.
       intensity: ``(h, w)`` working-size intensity (the next frame's motion reference).
-      orientation: ``(Hc, Wc)`` int32 gradient orientation bins, or ``None``
+      orientation: ``(Hc, Wc)`` gradient orientation bins (``uint8``), or ``None``
         without the shape cue (``TrackerConfig.gradient_bins == 0``).
       magnitude: ``(Hc, Wc)`` float32 gradient magnitudes, or ``None``.
       gray: ``(Hc, Wc)`` float32 intensity for the correlation template, or
