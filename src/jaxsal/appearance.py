@@ -48,7 +48,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxsal import correlation, particle, svm
+from jaxsal import correlation, particle, scale_filter, svm
 from jaxsal.config import TrackerConfig
 from jaxsal.histogram import (
     bhattacharyya,
@@ -79,6 +79,7 @@ __all__ = [
     "contrast",
     "correlation_response",
     "scale_search",
+    "dsst_scale",
     "CONTRAST_FLOOR",
 ]
 
@@ -196,12 +197,28 @@ def _learn_template(config: TrackerConfig, params: TrackerParams, maps: Maps, te
                              sigma=params.cf_sigma, n_orientations=config.cf_orientations, learn=learn)
 
 
+def _learn_scales(config: TrackerConfig, params: TrackerParams, maps: Maps, model, box, learn):
+    return scale_filter.learn(model, maps.gray, box / maps.color_factor, step=config.dsst_step, rate=params.dsst_rate,
+                              sigma=params.dsst_sigma, n_orientations=config.cf_orientations, learn=learn)
+
+
 def initial_template(config: TrackerConfig, params: TrackerParams, maps: Maps, models: Models, box: jax.Array) -> Models:
-    """``models`` with the correlation template learned on ``box`` (when the config has one)."""
-    if not config.cf_size:
-        return models
-    t = _learn_template(config, params, maps, correlation.empty(config.cf_size, config.cf_orientations), box, True)
-    return models._replace(template=t)
+    """``models`` with the correlation template and the scale filter learned on ``box`` (those the config has)."""
+    if config.cf_size:
+        t = _learn_template(config, params, maps, correlation.empty(config.cf_size, config.cf_orientations), box, True)
+        models = models._replace(template=t)
+    if config.dsst_scales:
+        empty = scale_filter.empty(config.dsst_scales, config.dsst_size, config.cf_orientations)
+        models = models._replace(scales=_learn_scales(config, params, maps, empty, box, True))
+    return models
+
+
+def dsst_scale(config: TrackerConfig, params: TrackerParams, maps: Maps, models: Models, box: jax.Array) -> jax.Array:
+    """The scale filter's best size factor for ``box`` (``()``; 1 without a filter)."""
+    if models.scales is None:
+        return jnp.float32(1.0)
+    return scale_filter.best_scale(models.scales, maps.gray, box / maps.color_factor, step=config.dsst_step,
+                                   reg=params.cf_reg, n_orientations=config.cf_orientations)
 
 
 def _blend(old, new, rate):
@@ -234,6 +251,9 @@ def update_models(config: TrackerConfig, params: TrackerParams, maps: Maps, mode
     template = models.template
     if template is not None:
         template = _learn_template(config, params, maps, template, box, good)
+    scales = models.scales
+    if scales is not None:
+        scales = _learn_scales(config, params, maps, scales, box, good)
     return Models(
         color=_blend(models.color, est.color, rate),
         saliency=_blend(models.saliency, est.saliency, rate),
@@ -241,6 +261,7 @@ def update_models(config: TrackerConfig, params: TrackerParams, maps: Maps, mode
         background=background,
         gradient=_blend(models.gradient, est.gradient, rate),
         template=template,
+        scales=scales,
     )
 
 

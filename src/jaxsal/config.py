@@ -87,6 +87,12 @@ class TrackerConfig:
         the estimate and the particles move towards the best scale by
         ``scale_rate`` (0: off, the paper). Odd, so that 1 is among them.
       scale_step: ratio between neighbouring scales of the search.
+      dsst_scales: a discriminative scale filter (DSST, :mod:`jaxsal.scale_filter`)
+        over this many scales ``dsst_step^k`` after the estimate; the estimate
+        and the particles move towards its peak by ``scale_rate`` (0: off, the
+        paper). Odd. Not with ``scale_steps``.
+      dsst_step: ratio between neighbouring scales of the scale filter.
+      dsst_size: side ``P`` in pixels of each scale's resampled patch (a multiple of 4).
       svm_budget: ASVM buffer capacity ``B`` (0: no ASVM, eq. 10 alone).
       svm_iters: warm-started SMO pair updates per frame.
       redetect_candidates: saliency peaks scored per frame for §3 (4)'s
@@ -118,6 +124,9 @@ class TrackerConfig:
     cf_orientations: int = 6
     scale_steps: int = 0
     scale_step: float = 1.04
+    dsst_scales: int = 0
+    dsst_step: float = 1.02
+    dsst_size: int = 16
     svm_budget: int = 0
     svm_iters: int = 8
     redetect_candidates: int = 0
@@ -127,9 +136,9 @@ class TrackerConfig:
         if self.likelihood not in LIKELIHOODS:
             raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {self.likelihood!r}")
         for name in ("n_particles", "saliency_bins", "grid", "saliency_grid", "long_side", "chunk", "color_cells",
-                     "gradient_cells", "gradient_grid", "cf_orientations"):
+                     "gradient_cells", "gradient_grid", "cf_orientations", "dsst_size"):
             _require_int(self, name, 1)
-        for name in ("svm_budget", "svm_iters", "redetect_candidates", "color_long_side", "gradient_bins", "cf_size", "scale_steps"):
+        for name in ("svm_budget", "svm_iters", "redetect_candidates", "color_long_side", "gradient_bins", "cf_size", "scale_steps", "dsst_scales"):
             _require_int(self, name, 0)
         if len(self.color_bins) != 3 or min(self.color_bins) < 1:
             raise ValueError(f"color_bins must be three positive integers, got {self.color_bins!r}")
@@ -152,6 +161,15 @@ class TrackerConfig:
         if not self.scale_step > 1:
             raise ValueError(f"scale_step must be > 1, got {self.scale_step}")
         object.__setattr__(self, "scale_step", float(self.scale_step))
+        if self.dsst_scales and (self.dsst_scales % 2 == 0 or self.dsst_scales < 3):
+            raise ValueError(f"dsst_scales must be 0 (off) or odd and at least 3, got {self.dsst_scales}")
+        if self.dsst_scales and self.scale_steps:
+            raise ValueError("dsst_scales and scale_steps are two scale estimators: switch on one of them")
+        if self.dsst_size % 4:
+            raise ValueError(f"dsst_size must be a multiple of 4 (the scale filter's feature cells), got {self.dsst_size}")
+        if not self.dsst_step > 1:
+            raise ValueError(f"dsst_step must be > 1, got {self.dsst_step}")
+        object.__setattr__(self, "dsst_step", float(self.dsst_step))
         for name in ("record_particles", "single_lambda"):
             v = getattr(self, name)
             if not isinstance(v, (bool, np.bool_)):

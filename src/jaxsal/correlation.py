@@ -99,8 +99,10 @@ def _box3(x: jax.Array) -> jax.Array:
     return (s[:, :, :-2] + s[:, :, 1:-1] + s[:, :, 2:]) / 9.0
 
 
-def patch_channels(intensity: ArrayLike, box: jax.Array, *, size: int, padding: float, n_orientations: int) -> jax.Array:
-    """The window's ``(C, S, S)`` channels (intensity, soft gradient orientations), windowed."""
+def patch_channels(intensity: ArrayLike, box: jax.Array, *, size: int, padding: float, n_orientations: int,
+                   window: bool = True) -> jax.Array:
+    """The window's ``(C, S, S)`` channels (intensity, soft gradient orientations), times a cosine
+    window (``window=False``: not; the scale filter keeps the box's edges, where its size shows)."""
     xs, ys = window_grid(box, size, padding)
     g = _bilinear(jnp.asarray(intensity, jnp.float32), xs, ys)
     p = jnp.pad(g, 1, mode="edge")
@@ -117,6 +119,8 @@ def patch_channels(intensity: ArrayLike, box: jax.Array, *, size: int, padding: 
     ori = mag[None] * ((k == lo_i) * (1 - frac)[None] + (k == hi_i) * frac[None])
     gray = (g - jnp.mean(g))[None]
     chans = _box3(jnp.concatenate([gray, 4.0 * ori], axis=0))
+    if not window:
+        return chans
     win = jnp.outer(jnp.hanning(size + 2)[1:-1], jnp.hanning(size + 2)[1:-1]).astype(jnp.float32)
     return chans * win[None]
 

@@ -54,7 +54,9 @@ Per frame (``step``), in the paper's §3 numbering:
 
 Beyond the paper, with ``scale_steps > 0``, an explicit scale search after the
 estimate (:func:`jaxsal.appearance.scale_search`) moves the estimate's size and
-the cloud's sizes towards the best of a few scales, by ``scale_rate``.
+the cloud's sizes towards the best of a few scales, by ``scale_rate``; with
+``dsst_scales > 0``, a discriminative scale filter (DSST, :mod:`jaxsal.scale_filter`)
+learned on the estimate's intensity at ``dsst_scales`` sizes moves them the same way.
 
 ``confidence`` is eq. 10's likelihood at the estimate,
 ``(1 - alpha) exp(-lam rho_c^2) + alpha exp(-lam_s rho_s^2)`` in ``[0, 1]``;
@@ -156,12 +158,12 @@ def _color_maps(config: TrackerConfig, frame: jax.Array):
     k = appearance.color_factor(config, frame.shape[0], frame.shape[1])
     rgb = downsample(frame, k) if k > 1 else frame
     bins = hsi_bin_indices(rgb_to_hsi(rgb), config.color_bins).astype(bin_dtype(config.n_color))
-    gray = channel_mean(to_float_image(rgb)) if (config.gradient_bins or config.cf_size) else None
+    gray = channel_mean(to_float_image(rgb)) if (config.gradient_bins or config.cf_size or config.dsst_scales) else None
     ori = mag = None
     if config.gradient_bins:
         ori, mag = orientation_bins(gray, config.gradient_bins)
         ori = ori.astype(bin_dtype(config.gradient_bins))
-    return bins, ori, mag, (gray if config.cf_size else None)
+    return bins, ori, mag, (gray if (config.cf_size or config.dsst_scales) else None)
 
 
 def _features(config: TrackerConfig, params: TrackerParams, frames: ArrayLike, prev_intensity: ArrayLike | None = None) -> Features:
@@ -302,6 +304,13 @@ def _step(config: TrackerConfig, frame_hw, key: jax.Array, params: TrackerParams
     # Explicit scale search: the estimate and the cloud move towards the best-scoring scale.
     if config.scale_steps:
         best, _ = appearance.scale_search(config, params, maps, est, state.models, state.svm, alpha)
+        shift = jnp.clip(params.scale_rate, 0.0, 1.0) * jnp.log(best)
+        est = jnp.concatenate([est[:2], est[2:] * jnp.exp(shift)])
+        x = x.at[:, 2:].add(shift)
+
+    # The scale filter (DSST): the same move towards the peak of its response over scales.
+    if config.dsst_scales:
+        best = appearance.dsst_scale(config, params, maps, state.models, est)
         shift = jnp.clip(params.scale_rate, 0.0, 1.0) * jnp.log(best)
         est = jnp.concatenate([est[:2], est[2:] * jnp.exp(shift)])
         x = x.at[:, 2:].add(shift)

@@ -67,7 +67,11 @@ class TrackerParams(NamedTuple):
       cf_reg: its ridge regularisation, relative to the mean spectral energy.
       cf_sigma: its Gaussian label's width, in window pixels.
       scale_rate: how far the estimate (and the particle cloud) moves towards
-        the best scale of the explicit scale search (``scale_steps > 0``; 0: not at all).
+        the best scale of the explicit scale search (``scale_steps > 0``) or of
+        the scale filter (``dsst_scales > 0``); 0: not at all.
+      dsst_rate: the scale filter's learning rate (DSST: 0.025).
+      dsst_sigma: its Gaussian label's width, in scale steps (DSST: ``sqrt(33) / 4``);
+        its ridge regularisation is ``cf_reg``.
       svm_weight: weight of the ASVM decision value in the log-weights (0: eq. 10 alone).
       svm_C: the ASVM's box constraint.
       svm_gamma: the ASVM's RBF width (``K = exp(-gamma ||x - x'||^2)``, the
@@ -111,6 +115,8 @@ class TrackerParams(NamedTuple):
     cf_reg: ArrayLike = 0.01
     cf_sigma: ArrayLike = 1.0
     scale_rate: ArrayLike = 0.5
+    dsst_rate: ArrayLike = 0.025
+    dsst_sigma: ArrayLike = 1.44
     svm_weight: ArrayLike = 2.4
     svm_C: ArrayLike = 1.4
     svm_gamma: ArrayLike = 1.0
@@ -160,6 +166,8 @@ PARAM_RANGES: dict[str, tuple[float, float]] = {
     "cf_reg": (0.0, math.inf),
     "cf_sigma": (0.0, math.inf),
     "scale_rate": (0.0, 1.0),
+    "dsst_rate": (0.0, 1.0),
+    "dsst_sigma": (0.0, math.inf),
     "svm_weight": (0.0, math.inf),
     "svm_C": (0.0, math.inf),
     "svm_gamma": (0.0, math.inf),

@@ -14,6 +14,7 @@ from typing import NamedTuple
 import jax
 
 from jaxsal.correlation import Template
+from jaxsal.scale_filter import ScaleFilter
 from jaxsal.svm import SVMState
 
 __all__ = ["Features", "Models", "TrackerState", "Info"]
@@ -56,8 +57,8 @@ class Features(NamedTuple):
       orientation: ``(Hc, Wc)`` gradient orientation bins (``uint8``), or ``None``
         without the shape cue (``TrackerConfig.gradient_bins == 0``).
       magnitude: ``(Hc, Wc)`` float32 gradient magnitudes, or ``None``.
-      gray: ``(Hc, Wc)`` float32 intensity for the correlation template, or
-        ``None`` without it (``TrackerConfig.cf_size == 0``).
+      gray: ``(Hc, Wc)`` float32 intensity for the correlation template and the
+        scale filter, or ``None`` without both (``cf_size == dsst_scales == 0``).
     """
 
     bins: jax.Array
@@ -78,6 +79,7 @@ class Models(NamedTuple):
       background: ``(m,)`` colour histogram of the target's surroundings (``surround > 1``).
       gradient: ``(D,)`` gradient-descriptor template (``gradient_bins > 0``).
       template: the correlation template, a :class:`jaxsal.correlation.Template` (``cf_size > 0``).
+      scales: the scale filter, a :class:`jaxsal.scale_filter.ScaleFilter` (``dsst_scales > 0``).
     """
 
     color: jax.Array
@@ -86,6 +88,7 @@ class Models(NamedTuple):
     background: jax.Array | None = None
     gradient: jax.Array | None = None
     template: Template | None = None
+    scales: ScaleFilter | None = None
 
 
 class Info(NamedTuple):
