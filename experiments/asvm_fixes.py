@@ -38,6 +38,8 @@ import sys
 import time
 from pathlib import Path
 
+import _machine  # experiments/_machine.py: the CPU and its ISA
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 OUT = HERE / "results"
@@ -139,8 +141,7 @@ def main(argv=None):
     names = runs["fixed"]["targets"]
     auc = np.array([runs[v]["auc"] for v in ("fixed", "legacy")])  # (2, targets, seeds)
     rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")),
-               platform.processor())
+    cpu = _machine.cpu()
     res = dict(date=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"), git=rev, cpu=cpu,
                python=platform.python_version(), jax=jax.__version__, load_start=load0, load_end=os.getloadavg(),
                seconds=time.time() - t0, seeds=a.seeds, targets=names, variants=["fixed", "legacy"],

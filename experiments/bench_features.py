@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import os
 
+import _machine  # experiments/_machine.py: the CPU and its ISA
+
 # The NumPy baselines' small matrix products (the saliency smoothing) run on
 # OpenBLAS; with its default threads on this oversubscribed 2-core machine a
 # 72x72 @ 72x128 product took ~14 ms instead of ~35 us. One thread is the fair
@@ -274,7 +276,7 @@ def main():
     load_start = os.getloadavg()
     res: dict = {"command": "/work/main/.venv/bin/python experiments/bench_features.py",
                  "date_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-                 "machine": {"cpu": _cpu_model(), "cores": os.cpu_count(), "platform": platform.platform()},
+                 "machine": {"cpu": _machine.cpu(), "cores": os.cpu_count(), "platform": platform.platform()},
                  "versions": {"python": platform.python_version(), "jax": jax.__version__,
                               "jaxlib": jaxlib.__version__, "numpy": np.__version__, "opencv": cv2.__version__},
                  "jax_devices": [str(d) for d in jax.devices()],
@@ -468,16 +470,6 @@ def _git_state() -> dict:
     return {"head": run("rev-parse", "--short", "HEAD"),
             "kernels_modified_in_tree": run("status", "--porcelain", "--", *kernels).splitlines(),
             "kernel_sha256_12": {k: hashlib.sha256((root / k).read_bytes()).hexdigest()[:12] for k in kernels}}
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def _f3(x):

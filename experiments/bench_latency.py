@@ -38,6 +38,7 @@ import sys
 import time
 from pathlib import Path
 
+import _machine  # experiments/_machine.py: the CPU and its ISA
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
@@ -52,8 +53,7 @@ def environment() -> dict:
 
     import jaxsal
 
-    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                if ln.startswith("model name")), platform.processor())
+    cpu = _machine.cpu()
     try:
         source = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True,
                                 text=True, check=False).stdout.strip()

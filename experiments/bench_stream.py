@@ -40,6 +40,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import _machine  # experiments/_machine.py: the CPU and its ISA
+
 HERE = Path(__file__).resolve().parent
 DATA = HERE.parent.parent / "shared" / "data" / "otb"
 SEQUENCES = ("uav123_10fps_wakeboard3", "DragonBaby")  # 1280x720 (275 frames), 640x360 (113 frames)
@@ -50,8 +52,7 @@ def environment() -> dict:
     import cv2
     import numpy as np
 
-    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                if ln.startswith("model name")), platform.processor())
+    cpu = _machine.cpu()
     try:
         source = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True,
                                 text=True, check=False).stdout.strip()

@@ -16,6 +16,7 @@ import platform
 import time
 from pathlib import Path
 
+import _machine  # experiments/_machine.py: the CPU and its ISA
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -29,13 +30,6 @@ from jaxsal.svm.online import IncrementalSVM, OnlineSVC
 
 OUT = Path(__file__).resolve().parent / "results"
 K_REC = svm.ASVMClassifier().round_size  # the default (recommended) round size
-
-
-def _cpu():
-    try:
-        return next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor()
 
 
 def _timed(fn, reps):
@@ -198,7 +192,7 @@ def grid(n, d, rng, k=K_REC):
 
 def main():
     rng = np.random.default_rng(0)
-    meta = dict(cpu=_cpu(), node=platform.node(), cores=len(os.sched_getaffinity(0)),
+    meta = dict(cpu=_machine.cpu(), node=platform.node(), cores=len(os.sched_getaffinity(0)),
                 python=platform.python_version(), jax=jax.__version__, numpy=np.__version__,
                 sklearn=sklearn.__version__, backend=jax.default_backend(), load_avg_start=list(os.getloadavg()))
     print(meta, flush=True)

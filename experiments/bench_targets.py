@@ -30,6 +30,7 @@ import sys
 import time
 from pathlib import Path
 
+import _machine  # experiments/_machine.py: the CPU and its ISA
 import jax
 import numpy as np
 
@@ -66,14 +67,7 @@ def timed(fn, repeats: int) -> tuple[float, list[float], object]:
 
 
 def machine() -> dict:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = _machine.cpu()
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True, check=False).stdout.strip()
     except OSError:

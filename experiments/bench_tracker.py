@@ -39,6 +39,8 @@ from __future__ import annotations
 
 import os
 
+import _machine  # experiments/_machine.py: the CPU and its ISA
+
 # NumPy's small matrix products (the PFT smoothing) run on OpenBLAS; its default
 # threads on the oversubscribed 2 cores made them ~400x slower in
 # bench_features. One thread is the fast, fair setting; XLA does not use it.
@@ -410,12 +412,7 @@ def profile(frames, box, cfg, prm, repeats) -> dict:
 
 # =============================================================== report
 def machine() -> dict:
-    cpu = "unknown"
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            cpu = line.split(":", 1)[1].strip()
-            break
-    return {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform()}
+    return {"cpu": _machine.cpu(), "cores": os.cpu_count(), "platform": platform.platform()}
 
 
 def git_state() -> dict:

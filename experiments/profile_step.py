@@ -41,6 +41,7 @@ import sys
 import time
 from pathlib import Path
 
+import _machine  # experiments/_machine.py: the CPU and its ISA
 import cv2
 import jax
 import jax.numpy as jnp
@@ -142,11 +143,7 @@ def time_csrt(frames, box, repeats: int):
 
 
 def machine() -> dict:
-    cpu = platform.processor() or ""
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
+    cpu = _machine.cpu()
     rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     dirty = bool(subprocess.run(["git", "status", "--porcelain", "src"], cwd=ROOT, capture_output=True, text=True).stdout.strip())
     return dict(cpu=cpu, cores=os.cpu_count(), python=platform.python_version(), jax=jax.__version__, numpy=np.__version__,

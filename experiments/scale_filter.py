@@ -35,6 +35,7 @@ import sys
 import time
 from pathlib import Path
 
+import _machine  # experiments/_machine.py: the CPU and its ISA
 import jax
 import numpy as np
 
@@ -84,7 +85,7 @@ def main(argv=None):
     cv = cross_validate(auc.mean(axis=2), names, k=5, seed=0)
     rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     dirty = bool(subprocess.run(["git", "status", "--porcelain", "src"], cwd=ROOT, capture_output=True, text=True).stdout.strip())
-    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), platform.processor())
+    cpu = _machine.cpu()
     res = dict(date=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"), git=rev + ("+dirty" if dirty else ""),
                cpu=cpu, python=platform.python_version(), jax=jax.__version__, load_start=load0, load_end=os.getloadavg(),
                seconds=time.time() - t0, variants=[v[0] for v in VARIANTS], seeds=a.seeds, targets=names,

@@ -57,6 +57,7 @@ from collections import Counter
 from itertools import combinations
 from pathlib import Path
 
+import _machine  # experiments/_machine.py: the CPU and its ISA
 import jax
 
 jax.config.update("jax_enable_x64", True)  # float64 like libsvm / the NumPy baseline (see ASVMClassifier.dtype)
@@ -413,13 +414,6 @@ def main():
     write_md(old, path.with_suffix(".md"))
 
 
-def _cpu():
-    try:
-        return next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor()
-
-
 def _pilot_md(pilot):
     meta, res = pilot["meta"], pilot["results"]
     ks = [str(k) for k in meta["k"]]
@@ -469,7 +463,7 @@ def write_md(d, path=None):
     if "results" in d:
         meta, results = d["meta"], d["results"]
         ks = meta["rounds"]
-        L += [f"Machine: {_cpu()} ({meta['node']}, {meta['cores']} cores), JAX {meta['jax']} on CPU, NumPy "
+        L += [f"Machine: {_machine.cpu()} ({meta['node']}, {meta['cores']} cores), JAX {meta['jax']} on CPU, NumPy "
               f"{meta['numpy']}, scikit-learn {meta['sklearn']} (libsvm), Python {meta['python']}. "
               f"{meta['splits']} random splits per row (seeds {SEEDS0}-{SEEDS0 + meta['splits'] - 1}), mean +- std. "
               f"Total run {meta['total_seconds']:.0f} s; load average {meta['load_avg_start'][0]:.1f} at the start, "
