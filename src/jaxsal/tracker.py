@@ -147,24 +147,37 @@ def _init_program(config, frame_hw, batch, key, params, frame, box, next_frame):
 
 
 @functools.partial(jax.jit, static_argnames=("config", "frame_hw", "batch"))
-def _chunk_program(config, frame_hw, batch, key, start, params, state, frames, valid):
-    """Features of a chunk of ``config.chunk`` frames (``start``: the first one's index) and
-    ``step`` over them; the frames' keys are derived here, so no per-chunk host op compiles."""
+def _chunk_features(config, frame_hw, batch, params, state, frames):
+    """The frame features of a chunk (per setting with ``batch="params"``: they depend on ``pft_sigma``)."""
     k = kernel.build(config, frame_hw)
-    n = frames.shape[0]
+    if batch == "params":
+        return jax.vmap(lambda p, s: k.features(p, frames, s.prev_intensity))(params, state)
+    prev = state.prev_intensity[0] if batch == "targets" else state.prev_intensity  # the targets share the frames
+    return k.features(params, frames, prev)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "frame_hw", "batch"))
+def _chunk_scan(config, frame_hw, batch, key, start, params, state, feats, valid):
+    """``step`` over a chunk's features (``start``: the first frame's index); the frames' keys are
+    derived here, so no per-chunk host op compiles."""
+    k = kernel.build(config, frame_hw)
+    n = valid.shape[0]
     if batch == "targets":
         keys = jax.vmap(lambda kk: frame_keys(kk, start, n))(key)
-    else:
-        keys = frame_keys(key, start, n)
-    if batch == "params":
-        def one(p, s):
-            return k.scan(keys, p, s, k.features(p, frames, s.prev_intensity), valid)
-
-        return jax.vmap(one)(params, state)
-    if batch == "targets":  # the frame features once for every target
-        feats = k.features(params, frames, state.prev_intensity[0])
         return jax.vmap(lambda kk, s: k.scan(kk, params, s, feats, valid))(keys, state)
-    return k.scan(keys, params, state, k.features(params, frames, state.prev_intensity), valid)
+    keys = frame_keys(key, start, n)
+    if batch == "params":
+        return jax.vmap(lambda p, s, f: k.scan(keys, p, s, f, valid))(params, state, feats)
+    return k.scan(keys, params, state, feats, valid)
+
+
+def _chunk_program(config, frame_hw, batch, key, start, params, state, frames, valid):
+    """A chunk: its features, then ``step`` over them, as two compiled programs dispatched back to back
+    (no host sync between them), as :class:`jaxsal.Tracker` does: XLA:CPU ran the two fused into one
+    program ~1.2x slower per frame (DragonBaby, ``full``: 365 against 429 FPS in alternating calls,
+    boxes bit for bit the same)."""
+    feats = _chunk_features(config, frame_hw, batch, params, state, frames)
+    return _chunk_scan(config, frame_hw, batch, key, start, params, state, feats, valid)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "frame_hw"))
