@@ -181,10 +181,19 @@ def _chunk_program(config, frame_hw, batch, key, start, params, state, frames, v
 
 
 @functools.partial(jax.jit, static_argnames=("config", "frame_hw"))
-def _step_program(config, frame_hw, key, params, state, frame):
+def _frame_features(config, frame_hw, params, state, frame):
     k = kernel.build(config, frame_hw)
-    feats = jax.tree_util.tree_map(lambda a: a[0], k.features(params, frame[None], state.prev_intensity))
-    return k.step(key, params, state, feats)
+    return jax.tree_util.tree_map(lambda a: a[0], k.features(params, frame[None], state.prev_intensity))
+
+
+@functools.partial(jax.jit, static_argnames=("config", "frame_hw"))
+def _kernel_step(config, frame_hw, key, params, state, feats):
+    return kernel.build(config, frame_hw).step(key, params, state, feats)
+
+
+def _step_program(config, frame_hw, key, params, state, frame):
+    """One frame: its features, then ``step``, two compiled programs dispatched back to back (see ``_chunk_program``)."""
+    return _kernel_step(config, frame_hw, key, params, state, _frame_features(config, frame_hw, params, state, frame))
 
 
 # --------------------------------------------------------------------------- frame by frame
