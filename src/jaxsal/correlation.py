@@ -45,7 +45,7 @@ from jax.typing import ArrayLike
 
 from jaxsal.color import atan2
 
-__all__ = ["Template", "empty", "window_grid", "patch_channels", "learn", "response", "read_response"]
+__all__ = ["Template", "empty", "window_grid", "patch_channels", "blend", "ridge", "learn", "response", "read_response"]
 
 
 class Template(NamedTuple):
@@ -133,6 +133,21 @@ def _label(size: int, sigma: ArrayLike) -> jax.Array:
     return jnp.fft.rfft2(y)
 
 
+def blend(model, num: jax.Array, den: jax.Array, rate: ArrayLike, learn: ArrayLike):
+    """A correlation filter's running averages ``(num, den, learned)`` moved towards one frame's
+    ``num``, ``den`` by ``rate`` (1 on the first learned frame, 0 when not ``learn``); ``model`` is a
+    :class:`Template` or any NamedTuple of those three fields (the scale filter's), returned as its type."""
+    r = jnp.where(model.learned, jnp.clip(jnp.asarray(rate, jnp.float32), 0.0, 1.0), 1.0)
+    r = jnp.where(jnp.asarray(learn, bool), r, 0.0)
+    return type(model)((1 - r) * model.num + r * num.astype(jnp.complex64), (1 - r) * model.den + r * den,
+                       model.learned | jnp.asarray(learn, bool))
+
+
+def ridge(den: jax.Array, reg: ArrayLike) -> jax.Array:
+    """The ridge regression's ``lambda``: ``reg`` relative to the filter's mean spectral energy (scale-free)."""
+    return jnp.maximum(jnp.asarray(reg, jnp.float32), 1e-6) * jnp.maximum(jnp.mean(den), 1e-12)
+
+
 def learn(model: Template, intensity: ArrayLike, box: jax.Array, *, rate: ArrayLike, padding: float,
           sigma: ArrayLike, n_orientations: int, learn: ArrayLike = True) -> Template:
     """Blend the template towards the window at ``box`` (rate 1 on the first learned frame).
@@ -148,10 +163,7 @@ def learn(model: Template, intensity: ArrayLike, box: jax.Array, *, rate: ArrayL
     x = jnp.fft.rfft2(patch_channels(intensity, box, size=size, padding=padding, n_orientations=n_orientations))
     num = _label(size, sigma)[None] * jnp.conj(x)
     den = jnp.sum(jnp.real(x * jnp.conj(x)), axis=0)
-    r = jnp.where(model.learned, jnp.clip(jnp.asarray(rate, jnp.float32), 0.0, 1.0), 1.0)
-    r = jnp.where(jnp.asarray(learn, bool), r, 0.0)
-    return Template((1 - r) * model.num + r * num.astype(jnp.complex64), (1 - r) * model.den + r * den,
-                    model.learned | jnp.asarray(learn, bool))
+    return blend(model, num, den, rate, learn)
 
 
 def response(model: Template, intensity: ArrayLike, box: jax.Array, *, padding: float, reg: ArrayLike,
@@ -160,9 +172,8 @@ def response(model: Template, intensity: ArrayLike, box: jax.Array, *, padding: 
     score of displacing the target by ``(j, i)`` window pixels (circularly: ``S - 1`` is ``-1``)."""
     size = model.den.shape[0]
     z = jnp.fft.rfft2(patch_channels(intensity, box, size=size, padding=padding, n_orientations=n_orientations))
-    # ridge regression: sum_c A_c Z_c / (B + lambda), lambda relative to the mean energy (scale-free)
-    lam = jnp.maximum(jnp.asarray(reg, jnp.float32), 1e-6) * jnp.maximum(jnp.mean(model.den), 1e-12)
-    r = jnp.fft.irfft2(jnp.sum(model.num * z, axis=0) / (model.den + lam), s=(size, size))
+    # ridge regression: sum_c A_c Z_c / (B + lambda)
+    r = jnp.fft.irfft2(jnp.sum(model.num * z, axis=0) / (model.den + ridge(model.den, reg)), s=(size, size))
     return jnp.where(model.learned, r, 0.0).astype(jnp.float32)
 
 

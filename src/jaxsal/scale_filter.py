@@ -45,7 +45,7 @@ import jax
 import jax.numpy as jnp
 from jax.typing import ArrayLike
 
-from jaxsal.correlation import n_channels, patch_channels
+from jaxsal.correlation import blend, n_channels, patch_channels, ridge
 
 __all__ = ["ScaleFilter", "empty", "scale_factors", "scale_features", "learn", "response", "best_scale"]
 
@@ -61,6 +61,10 @@ class ScaleFilter(NamedTuple):
 
 
 CELL = 4  # pixels per side of a feature cell
+
+
+def _n_scales(model: ScaleFilter) -> int:
+    return 2 * (model.den.shape[0] - 1) + 1  # S is odd: rfft keeps S // 2 + 1 frequencies
 
 
 def _patch_size(model: ScaleFilter, n_orientations: int) -> int:
@@ -118,34 +122,30 @@ def learn(model: ScaleFilter, intensity: ArrayLike, box: jax.Array, *, step: flo
       rate: running-average rate. sigma: label width in scale steps.
       learn: whether to learn at all this frame (else the model is returned unchanged).
     """
-    n_scales = 2 * (model.den.shape[0] - 1) + 1
+    n_scales = _n_scales(model)
     size = _patch_size(model, n_orientations)
     x = jnp.fft.rfft(scale_features(intensity, box, n_scales=n_scales, size=size, step=step,
                                     n_orientations=n_orientations), axis=0)
     num = _label(n_scales, sigma)[:, None] * jnp.conj(x)
     den = jnp.sum(jnp.real(x * jnp.conj(x)), axis=1)
-    r = jnp.where(model.learned, jnp.clip(jnp.asarray(rate, jnp.float32), 0.0, 1.0), 1.0)
-    r = jnp.where(jnp.asarray(learn, bool), r, 0.0)
-    return ScaleFilter((1 - r) * model.num + r * num.astype(jnp.complex64), (1 - r) * model.den + r * den,
-                       model.learned | jnp.asarray(learn, bool))
+    return blend(model, num, den, rate, learn)
 
 
 def response(model: ScaleFilter, intensity: ArrayLike, box: jax.Array, *, step: float, reg: ArrayLike,
              n_orientations: int) -> jax.Array:
     """The ``(S,)`` response over the scales around ``box``; entry ``k`` scores the size ``box * scale_factors[k]``."""
-    n_scales = 2 * (model.den.shape[0] - 1) + 1
+    n_scales = _n_scales(model)
     size = _patch_size(model, n_orientations)
     z = jnp.fft.rfft(scale_features(intensity, box, n_scales=n_scales, size=size, step=step,
                                     n_orientations=n_orientations), axis=0)
-    lam = jnp.maximum(jnp.asarray(reg, jnp.float32), 1e-6) * jnp.maximum(jnp.mean(model.den), 1e-12)
-    r = jnp.fft.irfft(jnp.sum(model.num * z, axis=1) / (model.den + lam), n=n_scales)
+    r = jnp.fft.irfft(jnp.sum(model.num * z, axis=1) / (model.den + ridge(model.den, reg)), n=n_scales)
     return jnp.where(model.learned, r, 0.0).astype(jnp.float32)
 
 
 def best_scale(model: ScaleFilter, intensity: ArrayLike, box: jax.Array, *, step: float, reg: ArrayLike,
                n_orientations: int) -> jax.Array:
     """The factor of the response's peak (``()``); 1 while nothing is learned or the response is flat."""
-    n_scales = 2 * (model.den.shape[0] - 1) + 1
+    n_scales = _n_scales(model)
     r = response(model, intensity, box, step=step, reg=reg, n_orientations=n_orientations)
     k = jnp.arange(n_scales) - (n_scales - 1) // 2
     r = r - 1e-6 * jnp.abs(k).astype(jnp.float32) * jnp.maximum(jnp.max(jnp.abs(r)), 1e-12)  # ties: the smaller change
