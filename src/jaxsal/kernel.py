@@ -301,16 +301,13 @@ def _step(config: TrackerConfig, frame_hw, key: jax.Array, params: TrackerParams
     est = particle.estimate(x, log_w)
     redetected = jnp.sum(jnp.where(injected, jnp.exp(log_w), 0.0)) > 0.5
 
-    # Explicit scale search: the estimate and the cloud move towards the best-scoring scale.
-    if config.scale_steps:
-        best, _ = appearance.scale_search(config, params, maps, est, state.models, state.svm, alpha)
-        shift = jnp.clip(params.scale_rate, 0.0, 1.0) * jnp.log(best)
-        est = jnp.concatenate([est[:2], est[2:] * jnp.exp(shift)])
-        x = x.at[:, 2:].add(shift)
-
-    # The scale filter (DSST): the same move towards the peak of its response over scales.
-    if config.dsst_scales:
-        best = appearance.dsst_scale(config, params, maps, state.models, est)
+    # A scale estimator (the config allows one): the estimate and the cloud move towards its best scale,
+    # the explicit search's best-scoring one or the peak of the scale filter's (DSST) response.
+    if config.scale_steps or config.dsst_scales:
+        if config.scale_steps:
+            best, _ = appearance.scale_search(config, params, maps, est, state.models, state.svm, alpha)
+        else:
+            best = appearance.dsst_scale(config, params, maps, state.models, est)
         shift = jnp.clip(params.scale_rate, 0.0, 1.0) * jnp.log(best)
         est = jnp.concatenate([est[:2], est[2:] * jnp.exp(shift)])
         x = x.at[:, 2:].add(shift)
