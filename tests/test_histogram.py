@@ -16,6 +16,7 @@ from jaxsal.histogram import (
     box_histogram,
     box_histograms,
     grid_samples,
+    ring_samples,
     saliency_bin_indices,
 )
 from jaxsal.synthetic import textured_image
@@ -216,3 +217,102 @@ def test_kernel_bin_map_dtype(color_bins, dtype):
     assert feats.bins.dtype == dtype and feats.orientation.dtype == np.uint8
     want = hsi_bin_indices(rgb_to_hsi(frames[0]), color_bins)
     np.testing.assert_array_equal(np.asarray(feats.bins[0]), np.asarray(want))
+
+
+# --------------------------------------------------------------------------- derivatives in the box
+
+
+def bilinear_sums(bin_map, box, offsets, weights, n_seg, seg=None, weight_map=None):
+    """NumPy reference (float64) of the smoothed sums whose derivative ``gradient="bilinear"`` is:
+    every sample read by bilinear interpolation between the four pixel centres around it,
+    each neighbour's bin one-hot, times its weight-map value; neighbours outside the map count 0."""
+    height, width = bin_map.shape
+    out = np.zeros(n_seg)
+    cx, cy, w, h = (float(v) for v in box)
+    for s, ((u, v), k) in enumerate(zip(np.asarray(offsets, np.float64), np.asarray(weights, np.float64))):
+        qx, qy = cx + w * u - 0.5, cy + h * v - 0.5
+        x0, y0 = int(np.floor(qx)), int(np.floor(qy))
+        fx, fy = qx - x0, qy - y0
+        for dx, dy, b in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
+            x, y = x0 + dx, y0 + dy
+            if 0 <= x < width and 0 <= y < height:
+                m = 1.0 if weight_map is None else float(weight_map[y, x])
+                out[(0 if seg is None else int(seg[s])) + int(bin_map[y, x])] += k * b * m
+    return out
+
+
+def _central(f, box, h=1e-4):
+    box = np.asarray(box, np.float64)
+    cols = []
+    for i in range(4):
+        e = np.zeros(4)
+        e[i] = h
+        cols.append((f(box + e) - f(box - e)) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
+@pytest.mark.parametrize("box", [[40.3, 30.7, 21.1, 15.4], [3.2, 57.9, 18.6, 12.3]])  # inside; across two borders
+def test_bilinear_gradient_is_the_derivative_of_bilinear_reads(natural, box):
+    from jaxsal.histogram import box_cell_sums, cell_of, square_samples
+
+    bins = jnp.asarray(natural[:60, :80], jnp.uint8)
+    mag = np.asarray(textured_image(5, 60, 80)[..., 0], np.float32) / 255.0
+    box = jnp.asarray(box, jnp.float32)
+    # box_cell_sums with a weight map (the shape cue's descriptor): values unchanged, derivative = reference's.
+    f = functools.partial(box_cell_sums, bins, n_bins=256, grid=12, cells=2, square=True, weight_map=mag)
+    hard = np.asarray(f(box))
+    np.testing.assert_array_equal(np.asarray(f(box, gradient="bilinear")), hard)
+    jr = np.asarray(jax.jacrev(lambda b: f(b, gradient="bilinear"))(box)).reshape(-1, 4)
+    off, w = square_samples(12)
+    seg = cell_of(off, 2) * 256
+    ref = _central(lambda b: bilinear_sums(np.asarray(bins), b, off, w, 4 * 256, seg, mag), np.asarray(box))
+    assert np.abs(ref).max() > 0.1
+    np.testing.assert_allclose(jr, ref, atol=2e-3 * np.abs(ref).max())
+    assert np.abs(np.asarray(jax.jacrev(lambda b: f(b))(box))).max() == 0.0  # "none": floor reads, no derivative
+    # The weight map's cotangent is the transpose of the hard reads (the forward pass's), in both modes.
+    ct = jnp.asarray(np.random.default_rng(0).random(hard.shape), jnp.float32)
+    for mode in ("none", "bilinear"):
+        gm = jax.grad(lambda m, mode=mode: jnp.vdot(box_cell_sums(bins, box, n_bins=256, grid=12, cells=2, square=True,
+                                                                   weight_map=m, gradient=mode), ct))(jnp.asarray(mag))
+        if mode == "none":
+            g_none = np.asarray(gm)
+        np.testing.assert_allclose(np.asarray(gm), g_none, rtol=1e-6, atol=1e-7)
+    assert np.abs(g_none).max() > 0
+    # box_histogram (normalised by the in-map kernel mass, which is piecewise constant) and its ring.
+    for ring in (None, 1.6):
+        g = functools.partial(box_histogram, bins, n_bins=256, grid=12, ring=ring)
+        np.testing.assert_array_equal(np.asarray(g(box, gradient="bilinear")), np.asarray(g(box)))
+        off, w = grid_samples(12) if ring is None else ring_samples(12, ring)
+        cb = np.asarray(box, np.float64)
+        xs, ys = np.floor(cb[0] + cb[2] * off[:, 0]), np.floor(cb[1] + cb[3] * off[:, 1])
+        total = np.sum(w * ((xs >= 0) & (xs < 80) & (ys >= 0) & (ys < 60)))
+        ref = _central(functools.partial(bilinear_sums, np.asarray(bins), offsets=off, weights=w, n_seg=256), cb) / total
+        jg = np.asarray(jax.jacrev(functools.partial(g, gradient="bilinear"))(box))
+        np.testing.assert_allclose(jg, ref, atol=2e-3 * np.abs(ref).max())
+
+
+def test_bilinear_gradient_vmaps_and_rejects_unknown_modes(natural):
+    bins = jnp.asarray(natural, jnp.uint8)
+    boxes = jnp.array([[80.0, 60.0, 50.0, 40.0], [20.5, 30.2, 30.0, 24.0]])
+    loss = lambda b: jnp.sum(box_histograms(bins, b, n_bins=256, grid=10, gradient="bilinear") ** 2)  # noqa: E731
+    g = jax.jit(jax.grad(loss))(boxes)
+    for i in range(2):
+        one = jax.grad(lambda b: jnp.sum(box_histogram(bins, b, n_bins=256, grid=10, gradient="bilinear") ** 2))(boxes[i])
+        np.testing.assert_allclose(np.asarray(g[i]), np.asarray(one), rtol=1e-5, atol=1e-7)
+    assert np.all(np.isfinite(np.asarray(g))) and np.abs(np.asarray(g)).max() > 0
+    with pytest.raises(ValueError, match="gradient must be one of"):
+        box_histogram(bins, boxes[0], n_bins=256, gradient="linear")
+
+
+def test_capped_sqrt_values_exact_and_derivative_finite():
+    from jaxsal.histogram import SQRT_GRAD_FLOOR, capped_sqrt
+
+    x = jnp.array([0.0, 1e-12, 1e-8, 1e-4, 0.25, 1.0], jnp.float32)
+    np.testing.assert_array_equal(np.asarray(capped_sqrt(x)), np.asarray(jnp.sqrt(x)))
+    d = np.asarray(jax.vmap(jax.grad(capped_sqrt))(x))
+    np.testing.assert_allclose(d[:2], 0.5 / np.sqrt(SQRT_GRAD_FLOOR), rtol=1e-6)  # below the floor: capped
+    np.testing.assert_allclose(d[3:], 0.5 / np.sqrt(np.asarray(x[3:])), rtol=1e-6)  # above it: exact
+    # An empty bin in both histograms: the Bhattacharyya coefficient's gradient is finite (it was NaN).
+    p, q = jnp.array([0.0, 0.5, 0.5]), jnp.array([0.0, 0.25, 0.75])
+    gp, gq = jax.grad(lambda a, b: bhattacharyya_distance(a, b), argnums=(0, 1))(p, q)
+    assert np.all(np.isfinite(np.asarray(gp))) and np.all(np.isfinite(np.asarray(gq)))

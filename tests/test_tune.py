@@ -258,3 +258,30 @@ def test_search_improves_loss_and_keeps_best_by_true_auc(setup):
     assert res.cost.gradient_frames == 4 * N_STARTS * (T - 1) and res.cost.forward_frames == N_STARTS * (T - 1)
     assert res.best_until(res.iterates[N_STARTS - 1].cost.total(2.0), 2.0) in range(N_STARTS)
     assert res.best_until(0.0, 2.0) is None
+
+
+def test_bilinear_histogram_gradient_lets_descent_move_the_positions(setup):
+    # With histogram_gradient = "bilinear" a particle's box histogram has the derivative of bilinear reads
+    # (jaxsal.histogram), so sigma_pos's gradient sees how moving the particles changes their weights, the
+    # main way it acts. On this clip, Adam with all four names free then lowers the mean surrogate, where the
+    # floor-read gradient ("none", which sees only positions -> weighted mean) raises it. The forward pass,
+    # and so every box and AUC, is the same in both modes.
+    config, base, programs = setup
+    smooth = config.replace(histogram_gradient="bilinear")
+    frames, boxes = clip(1)
+    seq = datasets.Sequence("c1", None, None, boxes, (), boxes[0], T)
+    starts = descent.random_starts(0, base, NAMES, N_STARTS, spread=0.5)
+    key = jax.random.key(0)
+    run = {}
+    for name, cfg in (("none", config), ("bilinear", smooth)):
+        run[name] = descent.search(key, cfg, base, NAMES, [seq], starts, steps=4, learning_rate=0.1,
+                                   load_frames=lambda s: frames, programs=programs)
+        assert run[name].stopped is None and np.all(np.isfinite(run[name].losses))
+    a, b = run["none"], run["bilinear"]
+    np.testing.assert_array_equal(a.losses[0], b.losses[0])  # step 0: the same starts, the same forward pass
+    assert b.losses[-1].mean() < b.losses[0].mean() - 0.01, b.losses
+    assert a.losses[-1].mean() > b.losses[-1].mean() + 0.03, (a.losses, b.losses)
+    # The bilinear mode's boxes are the tracker's: an iterate's AUC from the gradient pass is the sweep's.
+    it = b.iterates[N_STARTS + 2]  # step 1, start 2
+    ev = sweep.evaluate_params(key, config, stack_params([it.values], base), [seq], load_frames=lambda s: frames)
+    np.testing.assert_allclose(it.auc, ev.auc[0], atol=0.02)

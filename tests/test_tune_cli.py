@@ -70,6 +70,7 @@ def test_tune_cross_validated_tables_and_resume(data, tmp_path, capsys):
     rows = doc["configurations"]
     assert len(rows) == 3 * 9 and [r["rank"] for r in rows] == list(range(1, 28))  # iterates 0..2 of 9 starts
     assert rows[0]["mean_auc"] == max(r["mean_auc"] for r in rows) and doc["swept"] == PARAMS.split(",")
+    assert doc["histogram_gradient"] == "none"  # the default (tune.md: bilinear histograms descend no better)
     assert {r["scored_by"] for r in rows} == {"gradient", "evaluate"}
     cv = doc["cross_validation"]
     names = ["S1", "S2"]

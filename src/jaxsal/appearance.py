@@ -56,6 +56,7 @@ from jaxsal.histogram import (
     box_cell_sums,
     box_gradient_histogram,
     box_histogram,
+    capped_sqrt,
     saliency_bin_indices,
 )
 from jaxsal.params import TrackerParams
@@ -163,15 +164,18 @@ def _normalise_rows(sums: jax.Array) -> jax.Array:
 
 def _one_box(config: TrackerConfig, maps: Maps, box: jax.Array) -> BoxFeatures:
     cb = box / maps.color_factor
-    sums = box_cell_sums(maps.color_bins, cb, n_bins=config.n_color, grid=config.grid, cells=config.color_cells)
+    d = config.histogram_gradient
+    sums = box_cell_sums(maps.color_bins, cb, n_bins=config.n_color, grid=config.grid, cells=config.color_cells, gradient=d)
     color = _normalise_rows(jnp.sum(sums, axis=0))
     cells = _normalise_rows(sums) if config.color_cells > 1 else None
-    sal = box_histogram(maps.saliency_bins, box / maps.saliency_factor, n_bins=config.saliency_bins, grid=config.saliency_grid)
-    ring = box_histogram(maps.color_bins, cb, n_bins=config.n_color, grid=config.grid, ring=config.ring) if config.ring else None
+    sal = box_histogram(maps.saliency_bins, box / maps.saliency_factor, n_bins=config.saliency_bins,
+                        grid=config.saliency_grid, gradient=d)
+    ring = (box_histogram(maps.color_bins, cb, n_bins=config.n_color, grid=config.grid, ring=config.ring, gradient=d)
+            if config.ring else None)
     grad = None
     if config.gradient_bins:
         grad = box_gradient_histogram(maps.orientation, maps.magnitude, cb, n_orientations=config.gradient_bins,
-                                      grid=config.gradient_grid, cells=config.gradient_cells)
+                                      grid=config.gradient_grid, cells=config.gradient_cells, gradient=d)
     return BoxFeatures(color, cells, sal, ring, grad)
 
 
@@ -182,7 +186,8 @@ def box_features(config: TrackerConfig, maps: Maps, boxes: jax.Array) -> BoxFeat
 
 def _surroundings(config: TrackerConfig, maps: Maps, box: jax.Array) -> jax.Array:
     """Colour histogram of the region between ``box`` and ``surround x box`` (the background model's sample)."""
-    return box_histogram(maps.color_bins, box / maps.color_factor, n_bins=config.n_color, grid=config.grid, ring=config.surround)
+    return box_histogram(maps.color_bins, box / maps.color_factor, n_bins=config.n_color, grid=config.grid, ring=config.surround,
+                         gradient=config.histogram_gradient)
 
 
 def initial_models(config: TrackerConfig, maps: Maps, box: jax.Array) -> Models:
@@ -288,10 +293,10 @@ def svm_features(feats: BoxFeatures, params: TrackerParams) -> jax.Array:
     (the gradient part only with the shape cue).
     """
     beta = jnp.maximum(jnp.asarray(params.svm_saliency_weight, jnp.float32), 0.0)
-    parts = [jnp.sqrt(jnp.maximum(feats.color, 0.0)), jnp.sqrt(beta * jnp.maximum(feats.saliency, 0.0))]
+    parts = [capped_sqrt(jnp.maximum(feats.color, 0.0)), capped_sqrt(beta * jnp.maximum(feats.saliency, 0.0))]
     if feats.gradient is not None:
         beta_g = jnp.maximum(jnp.asarray(params.svm_gradient_weight, jnp.float32), 0.0)
-        parts.append(jnp.sqrt(beta_g * jnp.maximum(feats.gradient, 0.0)))
+        parts.append(capped_sqrt(beta_g * jnp.maximum(feats.gradient, 0.0)))
     return jnp.concatenate(parts, axis=-1)
 
 
@@ -309,7 +314,7 @@ def _color_distance(feats: BoxFeatures, models: Models) -> jax.Array:
     if feats.cells is None:
         return bhattacharyya_distance(feats.color, models.color[None])
     bc = jnp.mean(bhattacharyya(feats.cells, models.cells[None]), axis=-1)  # mean over cells
-    return jnp.sqrt(jnp.maximum(1.0 - bc, 0.0))
+    return capped_sqrt(jnp.maximum(1.0 - bc, 0.0))
 
 
 def contrast(feats: BoxFeatures, models: Models) -> jax.Array:

@@ -18,6 +18,7 @@ from jaxsal.color import n_color_bins
 
 __all__ = [
     "LIKELIHOODS",
+    "HISTOGRAM_GRADIENTS",
     "TrackerConfig",
     "SVM_POSITIVES",
     "SVM_NEGATIVES",
@@ -27,6 +28,10 @@ __all__ = [
 # eq. 10's alpha: 0 (colour only), 1 (saliency only), or the paper's
 # alpha_t = mean(rho_c) / (mean(rho_c) + mean(rho_s)).
 LIKELIHOODS = ("color", "saliency", "fused")
+
+# What the derivative of a box histogram with respect to its box is (jaxsal.histogram.GRADIENTS):
+# "none" (0: floor reads) or "bilinear" (a smoothed derivative; the values are the same).
+HISTOGRAM_GRADIENTS = ("none", "bilinear")
 
 # Boxes the ASVM learns from each frame, relative to the estimate (cx, cy in box
 # widths/heights, scale factor): 2 positives, 10 negatives (8 around at
@@ -101,6 +106,12 @@ class TrackerConfig:
         :attr:`jaxsal.state.Info.particles` and ``particle_weights`` (``N`` boxes
         and weights per frame: memory ``T x N x 5`` floats; the command
         line's ``--video`` turns it on to draw them). Off, both are ``None``.
+      histogram_gradient: the box histograms' derivative with respect to the
+        boxes, one of :data:`HISTOGRAM_GRADIENTS` (see :mod:`jaxsal.histogram`):
+        ``"none"`` (0 almost everywhere: pixels are read at ``floor`` of the
+        coordinates) or ``"bilinear"`` (the derivative of bilinearly
+        interpolated reads). Only derivatives change, never a value or a box:
+        :mod:`jaxsal.tune` sets it for its gradient programs.
     """
 
     n_particles: int = 256
@@ -131,10 +142,13 @@ class TrackerConfig:
     svm_iters: int = 8
     redetect_candidates: int = 0
     record_particles: bool = False
+    histogram_gradient: str = "none"
 
     def __post_init__(self):
         if self.likelihood not in LIKELIHOODS:
             raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {self.likelihood!r}")
+        if self.histogram_gradient not in HISTOGRAM_GRADIENTS:
+            raise ValueError(f"histogram_gradient must be one of {HISTOGRAM_GRADIENTS}, got {self.histogram_gradient!r}")
         for name in ("n_particles", "saliency_bins", "grid", "saliency_grid", "long_side", "chunk", "color_cells",
                      "gradient_cells", "gradient_grid", "cf_orientations", "dsst_size"):
             _require_int(self, name, 1)

@@ -22,6 +22,20 @@ other histogram is non-negative and sums to 1.
 The same function builds colour histograms (bin map from
 :func:`jaxsal.color.hsi_bin_indices`) and the saliency histogram ``H_s`` of
 §4.2 (bin map from :func:`saliency_bin_indices`).
+
+**Derivatives in the box.** Reading each sample at ``floor`` of its
+coordinates makes a histogram piecewise constant in the box: its derivative
+is 0 almost everywhere (``gradient="none"``, the default). For gradient-based
+parameter search (:mod:`jaxsal.tune`), ``gradient="bilinear"`` gives the
+histogram a custom VJP (reverse mode only: ``jax.grad`` / ``jax.vjp``, not
+``jax.jvp``): the values are the same ``floor`` reads, bit for bit,
+and the derivative is that of the same sums with every sample read by
+bilinear interpolation between the four pixel centres around it (each
+neighbour's bin as a one-hot vector, weighted by its bilinear weight): the
+rate at which the box's samples move mass from one bin to the next as the box
+moves or grows. It is the derivative of a smoothed histogram (a straight-through
+estimate), not of this one; the backward pass keeps only the box and costs
+four bin reads per sample, and only when differentiated.
 """
 
 from __future__ import annotations
@@ -34,6 +48,7 @@ import numpy as np
 from jax.typing import ArrayLike
 
 __all__ = [
+    "GRADIENTS",
     "grid_samples",
     "ring_samples",
     "square_samples",
@@ -45,6 +60,8 @@ __all__ = [
     "saliency_bin_indices",
     "bhattacharyya",
     "bhattacharyya_distance",
+    "capped_sqrt",
+    "SQRT_GRAD_FLOOR",
 ]
 
 
@@ -146,7 +163,117 @@ def _sample_indices(box: jax.Array, offsets: jax.Array, height: int, width: int)
     return flat, inside
 
 
-def box_histogram(bin_map: ArrayLike, box: ArrayLike, *, n_bins: int, grid: int = 24, ring: float | None = None) -> jax.Array:
+GRADIENTS = ("none", "bilinear")
+
+
+def _check_gradient(gradient: str) -> str:
+    if gradient not in GRADIENTS:
+        raise ValueError(f"gradient must be one of {GRADIENTS}, got {gradient!r}")
+    return gradient
+
+
+def _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box):
+    """The per-segment sums of the samples' weights, each sample read at the pixel that contains it."""
+    height, width = bin_map.shape
+    flat, inside = _sample_indices(box, jnp.asarray(offsets), height, width)
+    w = jnp.where(inside, jnp.asarray(weights), 0.0)
+    if weight_map is not None:
+        w = w * jnp.asarray(weight_map, jnp.float32).reshape(-1)[flat]
+    idx = bin_map.reshape(-1)[flat].astype(jnp.int32)
+    if seg is not None:
+        idx = jnp.asarray(seg) + idx
+    return jax.ops.segment_sum(w, idx, num_segments=n_seg, indices_are_sorted=False)
+
+
+def _bilinear_box_cotangent(offsets, weights, seg, bin_map, weight_map, box, ct):
+    """The cotangent of ``box`` given the sums' cotangent ``ct``, for sums whose every sample is read
+    by bilinear interpolation between the four pixel centres around it (each neighbour's bin one-hot,
+    times its ``weight_map`` value; a neighbour outside the map counts 0): per sample,
+    ``ct . d(sums)/dx`` is ``k (1 - fy) (ct[b10] - ct[b00]) + k fy (ct[b11] - ct[b01])`` (and alike
+    in ``y``), then the chain rule through ``x = cx + w u``, ``y = cy + h v``."""
+    height, width = bin_map.shape
+    u, v = jnp.asarray(offsets[:, 0]), jnp.asarray(offsets[:, 1])
+    qx = box[0] + box[2] * u - 0.5  # pixel centres at integer + 0.5
+    qy = box[1] + box[3] * v - 0.5
+    x0, y0 = jnp.floor(qx), jnp.floor(qy)
+    fx, fy = qx - x0, qy - y0
+    xs = x0.astype(jnp.int32)[:, None] + jnp.asarray([[0, 1, 0, 1]], jnp.int32)
+    ys = y0.astype(jnp.int32)[:, None] + jnp.asarray([[0, 0, 1, 1]], jnp.int32)
+    inside = (xs >= 0) & (xs < width) & (ys >= 0) & (ys < height)
+    flat = jnp.clip(ys, 0, height - 1) * width + jnp.clip(xs, 0, width - 1)
+    idx = bin_map.reshape(-1)[flat].astype(jnp.int32)
+    if seg is not None:
+        idx = jnp.asarray(seg)[:, None] + idx
+    c = jnp.where(inside, ct[idx], 0.0)  # (K, 4): the cotangent of each neighbour's segment
+    if weight_map is not None:
+        c = c * jnp.asarray(weight_map, jnp.float32).reshape(-1)[flat]
+    k = jnp.asarray(weights)
+    gx = k * ((1.0 - fy) * (c[:, 1] - c[:, 0]) + fy * (c[:, 3] - c[:, 2]))
+    gy = k * ((1.0 - fx) * (c[:, 2] - c[:, 0]) + fx * (c[:, 3] - c[:, 1]))
+    return jnp.stack([jnp.sum(gx), jnp.sum(gy), jnp.sum(gx * u), jnp.sum(gy * v)])
+
+
+@functools.cache
+def _smooth_sums(key, weighted: bool):
+    """``_hard_sums`` whose reverse-mode derivative in the box is that of bilinear reads
+    (:func:`_bilinear_box_cotangent`; a custom VJP: the forward values are the hard sums, bit for
+    bit, and only the box is kept for the backward pass). ``key`` holds the static samples."""
+    offsets, weights, seg, n_seg = key[0].array, key[1].array, (None if key[2] is None else key[2].array), key[3]
+
+    @jax.custom_vjp
+    def sums(bin_map, weight_map, box):
+        return _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map if weighted else None, box)
+
+    def fwd(bin_map, weight_map, box):
+        return sums(bin_map, weight_map, box), (bin_map, weight_map, box)
+
+    def bwd(res, ct):
+        bin_map, weight_map, box = res
+        d_box = _bilinear_box_cotangent(offsets, weights, seg, bin_map, weight_map if weighted else None, box, ct)
+        d_map = jnp.zeros_like(weight_map)
+        if weighted:  # the weight map's own cotangent: the transpose of the forward pass's hard reads
+            height, width = bin_map.shape
+            flat, inside = _sample_indices(box, jnp.asarray(offsets), height, width)
+            idx = bin_map.reshape(-1)[flat].astype(jnp.int32)
+            if seg is not None:
+                idx = jnp.asarray(seg) + idx
+            w = jnp.where(inside, jnp.asarray(weights), 0.0) * ct[idx]
+            d_map = jax.ops.segment_sum(w, flat, num_segments=height * width).reshape(height, width)
+        return None, d_map, d_box
+
+    sums.defvjp(fwd, bwd)
+    return sums
+
+
+class _Static:
+    """A NumPy array hashed by value (the static sample tables), for :func:`_smooth_sums`'s cache."""
+
+    __slots__ = ("array", "_key")
+
+    def __init__(self, array):
+        self.array = np.asarray(array)
+        self._key = (self.array.shape, self.array.dtype.str, self.array.tobytes())
+
+    def __hash__(self):
+        return hash(self._key)
+
+    def __eq__(self, other):
+        return isinstance(other, _Static) and other._key == self._key
+
+
+def _sums(bin_map, box, offsets, weights, *, n_seg: int, seg=None, weight_map=None, gradient: str = "none"):
+    """Weighted per-segment sample counts of a box (segment = ``seg + bin`` of each sample; a
+    sample's weight is its kernel weight, times ``weight_map`` at its pixel where given).
+    ``gradient``: their derivative in ``box`` (see :data:`GRADIENTS`); the values are the same."""
+    if _check_gradient(gradient) == "none":
+        return _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box)
+    key = (_Static(offsets), _Static(weights), None if seg is None else _Static(seg), int(n_seg))
+    wm = jnp.zeros((), jnp.float32) if weight_map is None else jnp.asarray(weight_map, jnp.float32)
+    return _smooth_sums(key, weight_map is not None)(bin_map, wm, box)
+
+
+def box_histogram(bin_map: ArrayLike, box: ArrayLike, *, n_bins: int, grid: int = 24, ring: float | None = None,
+                  gradient: str = "none") -> jax.Array:
     """Epanechnikov-weighted, normalised histogram of one box (eqs. 4-5).
 
     Args:
@@ -157,6 +284,11 @@ def box_histogram(bin_map: ArrayLike, box: ArrayLike, *, n_bins: int, grid: int 
       ring: if given (a scale > 1, static), the histogram of the ring around
         the box instead (:func:`ring_samples`, uniform weights): the box's
         immediate background.
+      gradient: the histogram's derivative with respect to ``box`` (static):
+        ``"none"`` (the samples' pixels are ``floor`` of their coordinates,
+        so 0 almost everywhere) or ``"bilinear"`` (the derivative of the
+        histogram with each sample read by bilinear interpolation between the
+        four pixels around it; see :data:`GRADIENTS`). The values are the same.
 
     Returns:
       ``(n_bins,)`` float32 histogram ``q_u``: non-negative, summing to 1, or all
@@ -178,11 +310,9 @@ def box_histogram(bin_map: ArrayLike, box: ArrayLike, *, n_bins: int, grid: int 
         raise ValueError(f"box must have shape (4,) = (cx, cy, w, h), got {box.shape}")
     offsets, weights = grid_samples(int(grid)) if ring is None else ring_samples(int(grid), float(ring))
     height, width = bin_map.shape
-    flat, inside = _sample_indices(box, jnp.asarray(offsets), height, width)
-    w = jnp.where(inside, jnp.asarray(weights), 0.0)
-    idx = bin_map.reshape(-1)[flat].astype(jnp.int32)
-    hist = jax.ops.segment_sum(w, idx, num_segments=int(n_bins), indices_are_sorted=False)
-    total = jnp.sum(w)
+    _, inside = _sample_indices(box, jnp.asarray(offsets), height, width)
+    hist = _sums(bin_map, box, offsets, weights, n_seg=int(n_bins), gradient=gradient)
+    total = jnp.sum(jnp.where(inside, jnp.asarray(weights), 0.0))
     # double-where safe division: no NaN (nor NaN gradient) for an empty box
     safe_total = jnp.where(total > 0, total, 1.0)
     return jnp.where(total > 0, hist / safe_total, 0.0)
@@ -197,6 +327,7 @@ def box_cell_sums(
     cells: int = 1,
     square: bool = False,
     weight_map: ArrayLike | None = None,
+    gradient: str = "none",
 ) -> jax.Array:
     """Unnormalised per-cell weighted bin counts of one box: ``(cells^2, n_bins)``.
 
@@ -211,23 +342,19 @@ def box_cell_sums(
       box: ``(4,)`` ``(cx, cy, w, h)`` in map pixels.
       n_bins, grid, cells, square: static.
       weight_map: optional ``(H, W)`` non-negative per-pixel weights.
+      gradient: the derivative in ``box``, as :func:`box_histogram`'s.
     """
     bin_map = jnp.asarray(bin_map)
     box = jnp.asarray(box, jnp.float32)
     offsets, weights = square_samples(int(grid)) if square else grid_samples(int(grid))
-    cell = cell_of(offsets, int(cells))
-    height, width = bin_map.shape
-    flat, inside = _sample_indices(box, jnp.asarray(offsets), height, width)
-    w = jnp.where(inside, jnp.asarray(weights), 0.0)
-    if weight_map is not None:
-        w = w * jnp.asarray(weight_map, jnp.float32).reshape(-1)[flat]
-    idx = jnp.asarray(cell) * int(n_bins) + bin_map.reshape(-1)[flat].astype(jnp.int32)
-    sums = jax.ops.segment_sum(w, idx, num_segments=int(cells) ** 2 * int(n_bins), indices_are_sorted=False)
+    seg = cell_of(offsets, int(cells)) * np.int32(n_bins)
+    sums = _sums(bin_map, box, offsets, weights, n_seg=int(cells) ** 2 * int(n_bins), seg=seg, weight_map=weight_map,
+                 gradient=gradient)
     return sums.reshape(int(cells) ** 2, int(n_bins))
 
 
 def box_gradient_histogram(orientation_map: ArrayLike, magnitude_map: ArrayLike, box: ArrayLike, *,
-                           n_orientations: int, grid: int = 16, cells: int = 4) -> jax.Array:
+                           n_orientations: int, grid: int = 16, cells: int = 4, gradient: str = "none") -> jax.Array:
     """A HOG-like descriptor of one box: magnitude-weighted orientation histograms of
     ``cells x cells`` cells, ``(cells^2 * n_orientations,)``, normalised to sum 1 (all
     zeros when the box holds no gradient), so that :func:`bhattacharyya` compares two.
@@ -237,6 +364,7 @@ def box_gradient_histogram(orientation_map: ArrayLike, magnitude_map: ArrayLike,
       magnitude_map: ``(H, W)`` gradient magnitudes.
       box: ``(4,)`` ``(cx, cy, w, h)`` in map pixels.
       n_orientations, grid, cells: static; ``grid`` samples per side (uniform weights).
+      gradient: the derivative in ``box``, as :func:`box_histogram`'s.
 
     Example:
       >>> import jax.numpy as jnp
@@ -246,19 +374,39 @@ def box_gradient_histogram(orientation_map: ArrayLike, magnitude_map: ArrayLike,
       Array([1., 0.], dtype=float32)
     """
     sums = box_cell_sums(orientation_map, box, n_bins=n_orientations, grid=grid, cells=cells, square=True,
-                         weight_map=jnp.maximum(jnp.asarray(magnitude_map, jnp.float32), 0.0)).reshape(-1)
+                         weight_map=jnp.maximum(jnp.asarray(magnitude_map, jnp.float32), 0.0),
+                         gradient=gradient).reshape(-1)
     total = jnp.sum(sums)
     safe = jnp.where(total > 0, total, 1.0)
     return jnp.where(total > 0, sums / safe, 0.0)
 
 
-def box_histograms(bin_map: ArrayLike, boxes: ArrayLike, *, n_bins: int, grid: int = 24, ring: float | None = None) -> jax.Array:
+def box_histograms(bin_map: ArrayLike, boxes: ArrayLike, *, n_bins: int, grid: int = 24, ring: float | None = None,
+                   gradient: str = "none") -> jax.Array:
     """:func:`box_histogram` vmapped over boxes: ``(N, 4)`` boxes -> ``(N, n_bins)``."""
     boxes = jnp.asarray(boxes, jnp.float32)
     if boxes.ndim != 2 or boxes.shape[-1] != 4:
         raise ValueError(f"boxes must have shape (N, 4), got {boxes.shape}")
-    fn = functools.partial(box_histogram, n_bins=n_bins, grid=grid, ring=ring)
+    fn = functools.partial(box_histogram, n_bins=n_bins, grid=grid, ring=ring, gradient=gradient)
     return jax.vmap(fn, in_axes=(None, 0))(bin_map, boxes)
+
+
+SQRT_GRAD_FLOOR = 1e-8
+
+
+@jax.custom_jvp
+def capped_sqrt(x: ArrayLike) -> jax.Array:
+    """``jnp.sqrt(x)`` (the same values) whose derivative is ``0.5 / sqrt(max(x, SQRT_GRAD_FLOOR))``:
+    finite at 0, where a histogram bin's ``sqrt`` has an infinite slope (a bin that is empty in a
+    box or a model, the Bhattacharyya coefficient at 1) that would turn a gradient into ``inf`` or
+    ``inf * 0 = NaN``. Above the floor (``x > 1e-8``) it is the exact derivative."""
+    return jnp.sqrt(x)
+
+
+@capped_sqrt.defjvp
+def _capped_sqrt_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    return jnp.sqrt(x), dx * (0.5 / jnp.sqrt(jnp.maximum(x, SQRT_GRAD_FLOOR)))
 
 
 def bhattacharyya(p: ArrayLike, q: ArrayLike) -> jax.Array:
@@ -269,9 +417,9 @@ def bhattacharyya(p: ArrayLike, q: ArrayLike) -> jax.Array:
     """
     p = jnp.maximum(jnp.asarray(p, jnp.float32), 0.0)
     q = jnp.maximum(jnp.asarray(q, jnp.float32), 0.0)
-    return jnp.clip(jnp.sum(jnp.sqrt(p * q), axis=-1), 0.0, 1.0)
+    return jnp.clip(jnp.sum(capped_sqrt(p * q), axis=-1), 0.0, 1.0)
 
 
 def bhattacharyya_distance(p: ArrayLike, q: ArrayLike) -> jax.Array:
     """Bhattacharyya distance ``rho = sqrt(1 - BC)`` in ``[0, 1]``; safe when ``BC >= 1`` by round-off."""
-    return jnp.sqrt(jnp.maximum(1.0 - bhattacharyya(p, q), 0.0))
+    return capped_sqrt(jnp.maximum(1.0 - bhattacharyya(p, q), 0.0))

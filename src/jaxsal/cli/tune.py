@@ -58,6 +58,11 @@ def add_parsers(sub) -> None:
     t.add_argument("--start-seed", type=nonneg_int("--start-seed"), default=0, help="seed of the starting points (default 0)")
     t.add_argument("--spread", type=_positive_float("--spread"), default=0.5,
                    help="std of the starts around the preset's values, in unconstrained units (default 0.5)")
+    t.add_argument("--histogram-gradient", choices=("none", "bilinear"), default="none",
+                   help="the box histograms' derivative in the boxes: none (default: floor reads, 0) or bilinear "
+                        "(that of bilinear reads, so the position parameters also see how moving a particle changes "
+                        "its weight; ~4x the cost, and no better held out in experiments/results/tune.md); the "
+                        "tracker's boxes are the same either way")
     t.add_argument("--steps", type=nonneg_int("--steps"), default=8, help="optimiser steps per search (default 8)")
     t.add_argument("--lr", type=_positive_float("--lr"), default=0.05, help="Adam's learning rate, unconstrained units (default 0.05)")
     t.add_argument("--batch-sequences", type=positive_int("--batch-sequences"), metavar="M",
@@ -106,7 +111,7 @@ def cmd_tune(args) -> int:
 
     enable_compile_cache(every=True)  # a search runs the same programs on every rerun
     try:
-        config, base = preset(args.mode, n_particles=args.particles)
+        config, base = preset(args.mode, n_particles=args.particles, histogram_gradient=args.histogram_gradient)
     except ValueError as exc:
         raise CLIError(f"--particles {args.particles} with --mode {args.mode}: {exc}") from None
     try:
@@ -151,7 +156,8 @@ def cmd_tune(args) -> int:
     extra = {
         "command": "tune", "dataset": str(args.dataset), "mode": args.mode, "particles": args.particles,
         "tracker_seed": args.seed, "swept": list(names), "starts": starts.tolist(), "start_seed": args.start_seed,
-        "spread": args.spread, "steps": args.steps, "learning_rate": args.lr, "batch_sequences": args.batch_sequences,
+        "spread": args.spread, "steps": args.steps, "learning_rate": args.lr, "histogram_gradient": args.histogram_gradient,
+        "batch_sequences": args.batch_sequences,
         "eval_every": args.eval_every, "max_frames": args.max_frames, "sequences": final.sequences,
         "devices": int(mesh.devices.size), "processes": jax.process_count(), "stats": st.as_dict(),
         "cost": {"gradient_frames": cost.gradient_frames, "forward_frames": cost.forward_frames},

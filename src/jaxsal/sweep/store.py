@@ -30,9 +30,14 @@ __all__ = ["config_id", "run_tag", "Store"]
 
 
 def config_id(config: TrackerConfig, params_row: Mapping[str, float], key: jax.Array) -> str:
-    """A stable 16-hex id of one (config, parameter setting, key): the results file name."""
+    """A stable 16-hex id of one (config, parameter setting, key): the results file name.
+
+    ``TrackerConfig.histogram_gradient`` is left out: it changes derivatives only,
+    never a box, so a forward result is the same whatever it is."""
+    cfg = dataclasses.asdict(config)
+    del cfg["histogram_gradient"]
     blob = json.dumps({
-        "config": dataclasses.asdict(config),
+        "config": cfg,
         "params": {k: float(np.float32(v)).hex() for k, v in params_row.items()},
         "key": np.asarray(jax.random.key_data(key)).tolist(),
     }, sort_keys=True, default=str)

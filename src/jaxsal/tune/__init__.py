@@ -16,6 +16,15 @@ per-frame estimate is a differentiable function of the float parameters.
   sequence for ``S`` starts at once; :mod:`~jaxsal.tune.cv`: :func:`cross_validate_search`, the
   sweep's sequence folds with one search per fold.
 
+A config's ``histogram_gradient`` (:class:`~jaxsal.config.TrackerConfig`)
+says how the box histograms are differentiated: ``"none"`` (``floor`` reads:
+the position parameters see only positions -> weighted mean) or
+``"bilinear"`` (the derivative of bilinear reads, so they also see how moving a
+particle changes its weight; the tracker's values are the same; ~4x the cost
+of a gradient). The library takes the config as given; ``jaxsal tune`` keeps
+``"none"`` unless told ``--histogram-gradient bilinear``: on real footage the
+floor-read gradient descended better (experiments/results/tune.md).
+
 The command line is ``jaxsal tune`` (:mod:`jaxsal.cli.tune`); what the
 gradient buys against random search is measured in
 ``experiments/results/tune.md``.

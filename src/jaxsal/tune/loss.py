@@ -40,9 +40,17 @@ values the forward pass took:
 * the ESS test, the model-update gate, ``lost``, the ASVM's learning gate,
   re-detection's ``top_k`` slots and its verification: comparisons, no gradient;
 * box histograms read pixels at ``floor`` of the box coordinates: piecewise
-  constant in the boxes, gradient 0 with respect to the positions (so the
-  saliency weights and ``pft_sigma``, which enter only through binned maps,
-  get none);
+  constant in the boxes, so their exact derivative in the positions is 0
+  (``TrackerConfig.histogram_gradient = "none"``, ``jaxsal tune``'s default). With
+  ``"bilinear"`` a histogram's derivative is instead that of
+  bilinear reads between the four pixels around each sample (a smoothed,
+  straight-through derivative; the forward values are unchanged), so the
+  gradient sees how moving a particle changes its weight. Either way the
+  saliency weights and ``pft_sigma``, which enter only through binned maps
+  (the bin of a pixel's value), get none;
+* a ``sqrt`` of a histogram bin or of ``1 - BC`` has an infinite slope at 0;
+  :func:`jaxsal.histogram.capped_sqrt` caps it at ``0.5 / sqrt(1e-8)`` (exact
+  above), so an empty bin gives a large finite derivative instead of ``inf``;
 * the target models' infinite derivatives: the Bhattacharyya coefficient's
   ``sqrt(p_u q_u)`` at an empty model bin (``q_u = 0``) has an infinite
   derivative, which meets a zero one (``update_rate``'s, when the estimate's
@@ -52,7 +60,8 @@ values the forward pass took:
 * the ASVM (``svm_budget > 0``): its state is passed through
   :func:`jax.lax.stop_gradient` at every step, and so are its hyperparameters
   (``svm_C``, ``svm_gamma``, ``svm_l``, ``svm_saliency_weight``,
-  ``svm_gradient_weight``): the SMO learning runs ``while`` loops, which have
+  ``svm_gradient_weight``, and ``neg_distance``, which places its training
+  boxes): the SMO learning runs ``while`` loops, which have
   no reverse-mode rule, over discrete working-set choices. ``svm_weight``
   still gets its gradient through the decision value.
 
@@ -66,9 +75,12 @@ frames where moving a box does not change its histogram.
 *not* the derivative of the tracker's loss in the position parameters
 (``sigma_pos``, ``velocity``, less so ``sigma_scale``) on real footage: moving
 a particle changes the pixels its histogram reads, a piecewise-constant
-effect that is the main way those parameters act, and that the gradient does
-not see (it sees only positions -> weighted mean -> loss, with every
-particle's appearance frozen). Nor does it see a change of resampling
+effect that is the main way those parameters act. With
+``histogram_gradient = "none"`` the gradient does not see it at all (only
+positions -> weighted mean -> loss, every particle's appearance frozen); with
+``"bilinear"`` it sees the derivative of a smoothed version of it, which
+points the way the loss goes over steps of a pixel or more, not the way a
+central difference of 1e-3 goes. Nor does it see a change of resampling
 ancestors, of the model-update gate, or of the histogram the model update
 reads at the estimate. A central difference of the true loss there is
 dominated by these jumps (on a 6-frame clip: gradient -0.15, differences
@@ -123,7 +135,7 @@ __all__ = ["DISTANCE_WEIGHT", "HELD_BY_SVM", "Problem", "Forward", "problem", "f
 
 DISTANCE_WEIGHT = 1.0
 # Held fixed (stop-gradient) whenever the config has an ASVM: they act only through its SMO learning.
-HELD_BY_SVM = ("svm_C", "svm_gamma", "svm_l", "svm_saliency_weight", "svm_gradient_weight")
+HELD_BY_SVM = ("svm_C", "svm_gamma", "svm_l", "svm_saliency_weight", "svm_gradient_weight", "neg_distance")
 
 
 class Problem(NamedTuple):
@@ -329,7 +341,6 @@ _WHY = {
     **dict.fromkeys(("update_max_rho", "resample_ess", "lost_below", "learn_min_conf", "redetect_below", "redetect_margin"),
                     "it is the threshold of a discrete decision, which the gradient holds fixed"),
     **dict.fromkeys(HELD_BY_SVM, "it shapes the ASVM's learning, which the gradient holds fixed (stop-gradient)"),
-    "neg_distance": "it places the ASVM's training boxes, whose histograms are piecewise constant (no gradient)",
 }
 
 
