@@ -31,8 +31,11 @@ Three seeds (random draws and, through them, the starts); folds fixed.
 
     nice -n 15 /work/main/.venv/bin/python experiments/tune_vs_random.py
 
-Writes experiments/results/tune.{md,json}; per-(setting, target) results are
-kept under --work (default /tmp/jaxsal-tune-vs-random), so a rerun resumes.
+Writes experiments/results/NAME.{md,json} (``--name``, default ``tune_reduced``;
+experiments/results/tune.md summarises the recorded runs); per-(setting, target)
+results are kept under --work (default /tmp/jaxsal-tune-vs-random), so a rerun
+resumes. ``--ratio-only`` measures just the cost of a gradient frame in forward
+frames for both histogram gradients (tune_ratio.json).
 """
 
 from __future__ import annotations
@@ -114,19 +117,34 @@ def _ratio(key, config, base, seq, frames, starts, settings, reps=3) -> dict:
             "ratio": max(per_grad / per_fwd, per_grad / per_same)}
 
 
+_DEFAULTS = {"targets": list(TARGETS), "frames": 40, "mode": "color", "particles": 64, "starts": 4, "steps": 8, "lr": 0.1,
+             "folds": 3, "seeds": [0, 1, 2], "ratio": None, "histogram_gradient": "none", "name": "tune_reduced"}
+
+
+def _flags(a: dict) -> str:
+    """The command-line flags of a recorded run that differ from the defaults
+    (``histogram_gradient`` against ``"none"``, the default of the runs before it existed)."""
+    out = []
+    for k, d in _DEFAULTS.items():
+        v = a.get(k, d)
+        if v != d and v is not None:
+            out.append(f" --{k.replace('_', '-')} " + (" ".join(map(str, v)) if isinstance(v, list) else str(v)))
+    return "".join(out)
+
+
 def render(doc: dict) -> str:
-    """The tables of tune.md from tune.json (the findings are written beside them by hand)."""
+    """The tables of NAME.md from NAME.json (findings written by hand below them are kept by --render)."""
     import numpy as np
 
     a = doc["args"]
     r = doc["ratio"]
     lines = [
         "# Gradient search against random search at equal cost (issue 16)", "",
-        "**A reduced-size measurement** (2 shared CPU cores, other sweeps running): "
+        f"**A reduced-size measurement** (2 CPU cores{', shared with other runs' if doc['load_start'] > 3 else ''}): "
         f"{len(doc['targets'])} targets ({', '.join(doc['targets'])}), the first {a['frames']} frames of each, preset "
         f"`{a['mode']}` at N = {a['particles']}, {a['folds']} folds of targets (fold seed 0: "
         f"{' | '.join(', '.join(f) for f in doc['folds'])}), seeds {', '.join(map(str, a['seeds']))}.", "",
-        f"    nice -n 15 python experiments/tune_vs_random.py{' --ratio ' + str(a['ratio']) if a.get('ratio') else ''}", "",
+        f"    nice -n 15 python experiments/tune_vs_random.py{_flags(a)}", "",
         f"on {doc['machine']}, Python {doc['python']}, jax {doc['jax']}, source {doc['source']} (+ working tree), "
         f"{doc['date']}; load average {doc['load_start']:.1f} at the start, {doc['load_end']:.1f} at the end; "
         f"{doc['wall_s'] / 60:.0f} min.", "",
@@ -135,14 +153,16 @@ def render(doc: dict) -> str:
         "ranges of these names:", "", "```toml", doc["ranges"], "```", "",
         f"Gradient search: `jaxsal.tune.cross_validate_search`, per fold {a['starts']} starts = "
         f"`configurations(spec, {a['starts']}, seed)` (random draws from the same ranges), {a['steps']} Adam steps (lr {a['lr']} in the unconstrained coordinates), "
+        f"box histograms differentiated as `histogram_gradient = \"{a.get('histogram_gradient', 'none')}\"` "
+        "(`jaxsal.histogram`), "
         "all training targets in every step, iterates scored by true AUC from each step's own forward pass, the last by "
         "a forward sweep; each fold's choice is its best iterate by true AUC on its training targets within the budget.", "",
         "Cost per fold, in forward frames on the training targets. A forward-and-backward frame counts "
-        f"**{r['ratio']:.2f}** forward frames" + (
+        f"**{r.get('ratio', r.get('given', math.nan)):.2f}** forward frames" + (
             f" (measured: {r['gradient_ms_per_start_frame']:.1f} ms per start-frame for the gradient, "
             f"{r['same_program_forward_ms_per_start_frame']:.1f} ms for the same program's forward pass, "
             f"{r['sweep_ms_per_config_frame']:.1f} ms per config-frame for the sweep's forward blocks of 8; the larger "
-            "ratio is counted)" if "gradient_ms_per_start_frame" in r else " (given)") +
+            "ratio is counted)" if "gradient_ms_per_start_frame" in r else f" (given: {r.get('note', 'measured apart')})") +
         f". Budget B = the gradient search's whole cost: {', '.join(f'{b:.0f}' for b in doc['runs'][0]['budget_per_fold'])} "
         f"forward frames per fold (seed {doc['runs'][0]['seed']}); the random search at budget b has scored the first "
         "floor(b / training frames) draws. Held-out scoring is the same for both and not counted.", "",
@@ -187,14 +207,22 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=0.1)
     ap.add_argument("--folds", type=int, default=3)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--histogram-gradient", choices=("bilinear", "none"), default="bilinear",
+                    help="the box histograms' derivative in the boxes (TrackerConfig.histogram_gradient; default bilinear)")
+    ap.add_argument("--name", default="tune_reduced", help="results file stem under --out (default tune_reduced; "
+                    "tune.md is the hand-written summary of the runs)")
     ap.add_argument("--ratio", type=float, help="skip the measurement, count a gradient frame as this many forward frames")
     ap.add_argument("--work", default="/tmp/jaxsal-tune-vs-random")
     ap.add_argument("--out", default=str(HERE / "results"))
-    ap.add_argument("--render", action="store_true", help="only rewrite the tables of tune.md from tune.json")
+    ap.add_argument("--render", action="store_true", help="only rewrite the tables of NAME.md from NAME.json")
+    ap.add_argument("--ratio-only", action="store_true",
+                    help="only measure the gradient frame's cost in forward frames for both histogram gradients, "
+                         "interleaved (--ratio-rounds rounds on the first target), into OUT/tune_ratio.json")
+    ap.add_argument("--ratio-rounds", type=int, default=2)
     args = ap.parse_args()
     if args.render:
-        doc = json.loads((Path(args.out) / "tune.json").read_text())
-        md = Path(args.out) / "tune.md"
+        doc = json.loads((Path(args.out) / f"{args.name}.json").read_text())
+        md = Path(args.out) / f"{args.name}.md"
         old = md.read_text() if md.is_file() else ""
         keep = old[old.index("## Findings"):] if "## Findings" in old else ""
         md.write_text(render(doc) + ("\n" + keep if keep else ""))
@@ -212,18 +240,37 @@ def main() -> None:
     t_all = time.time()
     load0 = os.getloadavg()[0]
     config, base = presets.preset(args.mode, n_particles=args.particles)
+    config = config.replace(histogram_gradient=args.histogram_gradient)
     key = jax.random.key(0)
     by_name = {s.name: s for s in datasets.list_sequences(DATA)}
     seqs = [tune.first_frames(by_name[n], args.frames) for n in args.targets]
     frames = {s.name: np.asarray(datasets.load_frames(s)) for s in seqs}
     load = lambda s: frames[s.name]  # noqa: E731
     names_s = [s.name for s in seqs]
-    parts = sweep.folds(len(seqs), args.folds, 0)
+    parts = [] if args.ratio_only else sweep.folds(len(seqs), args.folds, 0)
     f_train = [sum(seqs[j].num_frames - 1 for j in range(len(seqs)) if j not in set(p.tolist())) for p in parts]
     spec, ranges_text = _spec(args.mode, args.particles)
     work = Path(args.work)
     programs = sweep.Programs()
 
+    if args.ratio_only:
+        draws = sweepfile.configurations(spec, sweep.DEFAULT_BLOCK, 0)
+        x = np.asarray([[d[n] for n in NAMES] for d in draws])
+        rounds = {}
+        for _ in range(args.ratio_rounds):
+            for mode in ("none", "bilinear"):
+                cfg = config.replace(histogram_gradient=mode)
+                rounds.setdefault(mode, []).append(_ratio(key, cfg, base, seqs[0], frames[seqs[0].name], x[: args.starts], x,
+                                                          reps=5))
+                print(mode, f"{rounds[mode][-1]['ratio']:.2f}", flush=True)
+        doc = {"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs", "jax": jax.__version__,
+               "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"), "load_start": load0,
+               "load_end": os.getloadavg()[0], "args": vars(args), "rounds": rounds,
+               "ratio": {m: max(r["ratio"] for r in v) for m, v in rounds.items()}}
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        (Path(args.out) / "tune_ratio.json").write_text(json.dumps(doc, indent=1, default=float) + "\n")
+        print("ratio (the largest round, the least favourable to the gradient):", doc["ratio"], flush=True)
+        return
     if args.ratio is None:
         draws = sweepfile.configurations(spec, sweep.DEFAULT_BLOCK, 0)
         x = np.asarray([[d[n] for n in NAMES] for d in draws])
@@ -246,7 +293,7 @@ def main() -> None:
         draws0 = sweepfile.configurations(spec, args.starts, seed)
         starts = np.asarray([[d[n] for n in NAMES] for d in draws0])
         tcv = tune.cross_validate_search(key, config, base, NAMES, seqs, starts, k=args.folds, fold_seed=0, final=False,
-                                         out=work / f"seed{seed}", programs=programs, steps=args.steps,
+                                         out=work / f"{args.histogram_gradient}-seed{seed}", programs=programs, steps=args.steps,
                                          learning_rate=args.lr, load_frames=load)
         t_tune = time.time() - t_seed
         budget = [s.cost.total(r) for s in tcv.searches]  # per fold, forward frames
@@ -273,7 +320,7 @@ def main() -> None:
                     it = s.iterates[bi]
                     steps_seen.append(max(q.step for q in s.iterates if q.cost.total(r) <= frac * budget[i]))
                     ev = sweep.evaluate_params(key, config, stack_params([it.values], base), [seqs[j] for j in test],
-                                               store=work / f"seed{seed}", load_frames=load)
+                                               store=work / f"{args.histogram_gradient}-seed{seed}", load_frames=load)
                     per_seq_g.update({names_s[j]: float(ev.auc[0, c]) for c, j in enumerate(test)})
                 else:
                     steps_seen.append(None)
@@ -315,9 +362,9 @@ def main() -> None:
            "ranges": ranges_text, "ratio": ratio_doc, "preset_auc": preset_auc, "runs": runs}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "tune.json").write_text(json.dumps(doc, indent=1, default=float) + "\n")
-    (out / "tune.md").write_text(render(doc))
-    print(f"wrote {out / 'tune.json'} in {doc['wall_s']:.0f}s", flush=True)
+    (out / f"{args.name}.json").write_text(json.dumps(doc, indent=1, default=float) + "\n")
+    (out / f"{args.name}.md").write_text(render(doc))
+    print(f"wrote {out / args.name}.json in {doc['wall_s']:.0f}s", flush=True)
 
 
 if __name__ == "__main__":
