@@ -312,6 +312,10 @@ def test_capped_sqrt_values_exact_and_derivative_finite():
     d = np.asarray(jax.vmap(jax.grad(capped_sqrt))(x))
     np.testing.assert_allclose(d[:2], 0.5 / np.sqrt(SQRT_GRAD_FLOOR), rtol=1e-6)  # below the floor: capped
     np.testing.assert_allclose(d[3:], 0.5 / np.sqrt(np.asarray(x[3:])), rtol=1e-6)  # above it: exact
+    # A static floor of its own: capped below it, exact above it.
+    d4 = np.asarray(jax.vmap(jax.grad(lambda v: capped_sqrt(v, 1e-4)))(x))
+    np.testing.assert_allclose(d4[:4], 0.5 / np.sqrt(1e-4), rtol=1e-6)
+    np.testing.assert_allclose(d4[4:], d[4:], rtol=1e-6)
     # An empty bin in both histograms: the Bhattacharyya coefficient's gradient is finite (it was NaN).
     p, q = jnp.array([0.0, 0.5, 0.5]), jnp.array([0.0, 0.25, 0.75])
     gp, gq = jax.grad(lambda a, b: bhattacharyya_distance(a, b), argnums=(0, 1))(p, q)

@@ -51,6 +51,8 @@ import jax.numpy as jnp
 from jaxsal import correlation, particle, scale_filter, svm
 from jaxsal.config import TrackerConfig
 from jaxsal.histogram import (
+    SMOOTH_SQRT_GRAD_FLOOR,
+    SQRT_GRAD_FLOOR,
     bhattacharyya,
     bhattacharyya_distance,
     box_cell_sums,
@@ -75,6 +77,7 @@ __all__ = [
     "update_models",
     "svm_params",
     "svm_features",
+    "grad_floor",
     "score_boxes",
     "alpha_for",
     "contrast",
@@ -286,17 +289,25 @@ def svm_params(params: TrackerParams) -> svm.SVMParams:
     return svm.SVMParams(C=params.svm_C, gamma=params.svm_gamma, l=params.svm_l, tol=jnp.float32(1e-3))
 
 
-def svm_features(feats: BoxFeatures, params: TrackerParams) -> jax.Array:
+def grad_floor(config: TrackerConfig) -> float:
+    """:func:`~jaxsal.histogram.capped_sqrt`'s floor for this config's histogram derivatives:
+    ``SMOOTH_SQRT_GRAD_FLOOR`` with ``histogram_gradient="bilinear"``, else ``SQRT_GRAD_FLOOR``
+    (values are the same either way)."""
+    return SMOOTH_SQRT_GRAD_FLOOR if config.histogram_gradient == "bilinear" else SQRT_GRAD_FLOOR
+
+
+def svm_features(feats: BoxFeatures, params: TrackerParams, floor: float = SQRT_GRAD_FLOOR) -> jax.Array:
     """ASVM features ``[sqrt(H_c); sqrt(beta H_s); sqrt(beta_g G)]``, ``(K, feature_dim)``.
 
     ``beta`` is ``svm_saliency_weight`` and ``beta_g`` ``svm_gradient_weight``
-    (the gradient part only with the shape cue).
+    (the gradient part only with the shape cue); ``floor``: the ``sqrt``'s
+    derivative floor (:func:`grad_floor`).
     """
     beta = jnp.maximum(jnp.asarray(params.svm_saliency_weight, jnp.float32), 0.0)
-    parts = [capped_sqrt(jnp.maximum(feats.color, 0.0)), capped_sqrt(beta * jnp.maximum(feats.saliency, 0.0))]
+    parts = [capped_sqrt(jnp.maximum(feats.color, 0.0), floor), capped_sqrt(beta * jnp.maximum(feats.saliency, 0.0), floor)]
     if feats.gradient is not None:
         beta_g = jnp.maximum(jnp.asarray(params.svm_gradient_weight, jnp.float32), 0.0)
-        parts.append(capped_sqrt(beta_g * jnp.maximum(feats.gradient, 0.0)))
+        parts.append(capped_sqrt(beta_g * jnp.maximum(feats.gradient, 0.0), floor))
     return jnp.concatenate(parts, axis=-1)
 
 
@@ -310,11 +321,11 @@ def alpha_for(config: TrackerConfig, params: TrackerParams, rho_c: jax.Array, rh
     return jnp.clip(params.saliency_mix, 0.0, 1.0) * particle.fusion_alpha(rho_c, rho_s)
 
 
-def _color_distance(feats: BoxFeatures, models: Models) -> jax.Array:
+def _color_distance(feats: BoxFeatures, models: Models, floor: float) -> jax.Array:
     if feats.cells is None:
-        return bhattacharyya_distance(feats.color, models.color[None])
-    bc = jnp.mean(bhattacharyya(feats.cells, models.cells[None]), axis=-1)  # mean over cells
-    return capped_sqrt(jnp.maximum(1.0 - bc, 0.0))
+        return bhattacharyya_distance(feats.color, models.color[None], grad_floor=floor)
+    bc = jnp.mean(bhattacharyya(feats.cells, models.cells[None], grad_floor=floor), axis=-1)  # mean over cells
+    return capped_sqrt(jnp.maximum(1.0 - bc, 0.0), floor)
 
 
 def contrast(feats: BoxFeatures, models: Models) -> jax.Array:
@@ -383,21 +394,22 @@ def score_boxes(
       ``(scores, alpha)``.
     """
     feats = box_features(config, maps, boxes)
-    rho_c = _color_distance(feats, models)
-    rho_s = bhattacharyya_distance(feats.saliency, models.saliency[None])
+    floor = grad_floor(config)
+    rho_c = _color_distance(feats, models, floor)
+    rho_s = bhattacharyya_distance(feats.saliency, models.saliency[None], grad_floor=floor)
     if alpha is None:
         alpha = alpha_for(config, params, rho_c[:alpha_from], rho_s[:alpha_from])
     loglik = particle.likelihood(rho_c, rho_s, alpha, params.lam, params.lam if config.single_lambda else params.lam_saliency)
     zeros = jnp.zeros_like(loglik)
     if feats.ring is not None:
-        loglik = loglik - params.lam_ring * bhattacharyya(feats.ring, models.color[None])
+        loglik = loglik - params.lam_ring * bhattacharyya(feats.ring, models.color[None], grad_floor=floor)
     c = zeros
     if models.background is not None:
         c = contrast(feats, models)
         loglik = loglik + params.lam_contrast * c
     rho_g = zeros
     if feats.gradient is not None:
-        rho_g = bhattacharyya_distance(feats.gradient, models.gradient[None])
+        rho_g = bhattacharyya_distance(feats.gradient, models.gradient[None], grad_floor=floor)
         loglik = loglik - params.lam_gradient * rho_g**2
     r = zeros
     if cf is not None:
@@ -406,7 +418,7 @@ def score_boxes(
         loglik = loglik + params.lam_cf * r
     f = zeros
     if svm_state is not None:
-        f = svm.decision_function(svm_state, svm_params(params), svm_features(feats, params), kernel="rbf")
+        f = svm.decision_function(svm_state, svm_params(params), svm_features(feats, params, floor), kernel="rbf")
         # An empty or one-class buffer gives f = -rho (or 0): still finite.
         f = jnp.where(jnp.isfinite(f), f, 0.0)
         loglik = loglik + params.svm_weight * f

@@ -62,6 +62,7 @@ __all__ = [
     "bhattacharyya_distance",
     "capped_sqrt",
     "SQRT_GRAD_FLOOR",
+    "SMOOTH_SQRT_GRAD_FLOOR",
 ]
 
 
@@ -392,34 +393,43 @@ def box_histograms(bin_map: ArrayLike, boxes: ArrayLike, *, n_bins: int, grid: i
 
 
 SQRT_GRAD_FLOOR = 1e-8
+# The floor with bilinear histogram derivatives: about the product of a bin holding one sample's mass of a 24 x 24
+# grid's ~450 (~2e-3) and an average bin of 256 (~4e-3), i.e. the histogram's own resolution (see capped_sqrt).
+SMOOTH_SQRT_GRAD_FLOOR = 1e-4
 
 
-@jax.custom_jvp
-def capped_sqrt(x: ArrayLike) -> jax.Array:
-    """``jnp.sqrt(x)`` (the same values) whose derivative is ``0.5 / sqrt(max(x, SQRT_GRAD_FLOOR))``:
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1,))
+def capped_sqrt(x: ArrayLike, floor: float = SQRT_GRAD_FLOOR) -> jax.Array:
+    """``jnp.sqrt(x)`` (the same values) whose derivative is ``0.5 / sqrt(max(x, floor))``:
     finite at 0, where a histogram bin's ``sqrt`` has an infinite slope (a bin that is empty in a
     box or a model, the Bhattacharyya coefficient at 1) that would turn a gradient into ``inf`` or
-    ``inf * 0 = NaN``. Above the floor (``x > 1e-8``) it is the exact derivative."""
+    ``inf * 0 = NaN``. Above ``floor`` (static; default ``1e-8``) it is the exact derivative.
+
+    With box histograms that carry a derivative (``gradient="bilinear"``), the default floor lets a
+    bin that a box's samples barely reach dominate the gradient (a slope of up to 5000 per unit of
+    mass, for mass that one sample more or less changes); :data:`SMOOTH_SQRT_GRAD_FLOOR` (``1e-4``,
+    the product of one sample's mass and an average bin's) caps it at the histogram's resolution."""
     return jnp.sqrt(x)
 
 
 @capped_sqrt.defjvp
-def _capped_sqrt_jvp(primals, tangents):
+def _capped_sqrt_jvp(floor, primals, tangents):
     (x,), (dx,) = primals, tangents
-    return jnp.sqrt(x), dx * (0.5 / jnp.sqrt(jnp.maximum(x, SQRT_GRAD_FLOOR)))
+    return jnp.sqrt(x), dx * (0.5 / jnp.sqrt(jnp.maximum(x, floor)))
 
 
-def bhattacharyya(p: ArrayLike, q: ArrayLike) -> jax.Array:
+def bhattacharyya(p: ArrayLike, q: ArrayLike, *, grad_floor: float = SQRT_GRAD_FLOOR) -> jax.Array:
     """Bhattacharyya coefficient ``BC = sum_u sqrt(p_u q_u)`` over the last axis, in ``[0, 1]``.
 
     Negative entries (round-off) are treated as zero; the result is clipped to
-    ``[0, 1]``. Broadcasts over leading axes.
+    ``[0, 1]``. Broadcasts over leading axes. ``grad_floor``: :func:`capped_sqrt`'s
+    (static; it changes the derivative only).
     """
     p = jnp.maximum(jnp.asarray(p, jnp.float32), 0.0)
     q = jnp.maximum(jnp.asarray(q, jnp.float32), 0.0)
-    return jnp.clip(jnp.sum(capped_sqrt(p * q), axis=-1), 0.0, 1.0)
+    return jnp.clip(jnp.sum(capped_sqrt(p * q, grad_floor), axis=-1), 0.0, 1.0)
 
 
-def bhattacharyya_distance(p: ArrayLike, q: ArrayLike) -> jax.Array:
+def bhattacharyya_distance(p: ArrayLike, q: ArrayLike, *, grad_floor: float = SQRT_GRAD_FLOOR) -> jax.Array:
     """Bhattacharyya distance ``rho = sqrt(1 - BC)`` in ``[0, 1]``; safe when ``BC >= 1`` by round-off."""
-    return capped_sqrt(jnp.maximum(1.0 - bhattacharyya(p, q), 0.0))
+    return capped_sqrt(jnp.maximum(1.0 - bhattacharyya(p, q, grad_floor=grad_floor), 0.0), grad_floor)

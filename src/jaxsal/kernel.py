@@ -204,7 +204,7 @@ def _learn(config, params, maps, svm_state, box, learn, n_iter, feats: appearanc
         feats = appearance.box_features(config, maps, boxes)
     inside = jnp.sum(feats.color, axis=-1) > 0  # samples wholly outside the frame teach nothing
     mask = inside & learn
-    new = svm.add_samples(svm_state, appearance.svm_features(feats, params), labels, sp, kernel="rbf", mask=mask)
+    new = svm.add_samples(svm_state, appearance.svm_features(feats, params, appearance.grad_floor(config)), labels, sp, kernel="rbf", mask=mask)
     new = svm.fit_steps(new, sp, kernel="rbf", n_iter=n_iter)
     new = svm.prune(new, sp)
     # Nothing learned this frame: keep the buffer as it was (Step 3 counts rounds of training).
