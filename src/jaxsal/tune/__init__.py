@@ -23,7 +23,8 @@ the position parameters see only positions -> weighted mean) or
 particle changes its weight; the tracker's values are the same; ~4x the cost
 of a gradient). The library takes the config as given; ``jaxsal tune`` keeps
 ``"none"`` unless told ``--histogram-gradient bilinear``: on real footage the
-floor-read gradient descended better (experiments/results/tune.md).
+bilinear one fits the training targets as well but is no better held out
+(experiments/results/tune.md).
 
 The command line is ``jaxsal tune`` (:mod:`jaxsal.cli.tune`); what the
 gradient buys against random search is measured in
