@@ -140,3 +140,16 @@ def test_tune_nan_gradient_stops_with_a_message_and_keeps_results(data, tmp_path
     steps = sorted({r["step"] for r in doc["configurations"]})
     assert steps == [0, 1] and len(doc["configurations"]) == 18  # step 0 (from its pass) and step 1 (scored)
     assert len(doc["losses"]) == 1  # one update applied before the NaN
+
+
+def test_histogram_gradient_choices_are_the_configs():
+    import argparse
+
+    from jaxsal.cli import tune as cli_tune
+    from jaxsal.config import HISTOGRAM_GRADIENTS
+
+    parser = argparse.ArgumentParser()
+    cli_tune.add_parsers(parser.add_subparsers())
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices["tune"]
+    opt = next(a for a in sub._actions if "--histogram-gradient" in a.option_strings)
+    assert tuple(opt.choices) == HISTOGRAM_GRADIENTS and opt.default == "none"

@@ -15,6 +15,7 @@ import dataclasses
 import numpy as np
 
 from jaxsal.color import n_color_bins
+from jaxsal.histogram import GRADIENTS
 
 __all__ = [
     "LIKELIHOODS",
@@ -29,9 +30,9 @@ __all__ = [
 # alpha_t = mean(rho_c) / (mean(rho_c) + mean(rho_s)).
 LIKELIHOODS = ("color", "saliency", "fused")
 
-# What the derivative of a box histogram with respect to its box is (jaxsal.histogram.GRADIENTS):
-# "none" (0: floor reads) or "bilinear" (a smoothed derivative; the values are the same).
-HISTOGRAM_GRADIENTS = ("none", "bilinear")
+# What the derivative of a box histogram with respect to its box is: "none" (0: floor reads) or
+# "bilinear" (a smoothed derivative; the values are the same). See jaxsal.histogram.
+HISTOGRAM_GRADIENTS = GRADIENTS
 
 # Boxes the ASVM learns from each frame, relative to the estimate (cx, cy in box
 # widths/heights, scale factor): 2 positives, 10 negatives (8 around at

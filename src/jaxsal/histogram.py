@@ -173,16 +173,20 @@ def _check_gradient(gradient: str) -> str:
     return gradient
 
 
-def _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box):
-    """The per-segment sums of the samples' weights, each sample read at the pixel that contains it."""
+def _hard_reads(offsets, seg, bin_map, box):
+    """Each sample's pixel (flat index), whether it lies in the map, and its segment ``seg + bin``."""
     height, width = bin_map.shape
     flat, inside = _sample_indices(box, jnp.asarray(offsets), height, width)
+    idx = bin_map.reshape(-1)[flat].astype(jnp.int32)
+    return flat, inside, idx if seg is None else jnp.asarray(seg) + idx
+
+
+def _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box):
+    """The per-segment sums of the samples' weights, each sample read at the pixel that contains it."""
+    flat, inside, idx = _hard_reads(offsets, seg, bin_map, box)
     w = jnp.where(inside, jnp.asarray(weights), 0.0)
     if weight_map is not None:
         w = w * jnp.asarray(weight_map, jnp.float32).reshape(-1)[flat]
-    idx = bin_map.reshape(-1)[flat].astype(jnp.int32)
-    if seg is not None:
-        idx = jnp.asarray(seg) + idx
     return jax.ops.segment_sum(w, idx, num_segments=n_seg, indices_are_sorted=False)
 
 
@@ -214,52 +218,31 @@ def _bilinear_box_cotangent(offsets, weights, seg, bin_map, weight_map, box, ct)
     return jnp.stack([jnp.sum(gx), jnp.sum(gy), jnp.sum(gx * u), jnp.sum(gy * v)])
 
 
-@functools.cache
-def _smooth_sums(key, weighted: bool):
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
+def _smooth_sums(n_seg, offsets, weights, seg, bin_map, weight_map, box):
     """``_hard_sums`` whose reverse-mode derivative in the box is that of bilinear reads
     (:func:`_bilinear_box_cotangent`; a custom VJP: the forward values are the hard sums, bit for
-    bit, and only the box is kept for the backward pass). ``key`` holds the static samples."""
-    offsets, weights, seg, n_seg = key[0].array, key[1].array, (None if key[2] is None else key[2].array), key[3]
-
-    @jax.custom_vjp
-    def sums(bin_map, weight_map, box):
-        return _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map if weighted else None, box)
-
-    def fwd(bin_map, weight_map, box):
-        return sums(bin_map, weight_map, box), (bin_map, weight_map, box)
-
-    def bwd(res, ct):
-        bin_map, weight_map, box = res
-        d_box = _bilinear_box_cotangent(offsets, weights, seg, bin_map, weight_map if weighted else None, box, ct)
-        d_map = jnp.zeros_like(weight_map)
-        if weighted:  # the weight map's own cotangent: the transpose of the forward pass's hard reads
-            height, width = bin_map.shape
-            flat, inside = _sample_indices(box, jnp.asarray(offsets), height, width)
-            idx = bin_map.reshape(-1)[flat].astype(jnp.int32)
-            if seg is not None:
-                idx = jnp.asarray(seg) + idx
-            w = jnp.where(inside, jnp.asarray(weights), 0.0) * ct[idx]
-            d_map = jax.ops.segment_sum(w, flat, num_segments=height * width).reshape(height, width)
-        return None, d_map, d_box
-
-    sums.defvjp(fwd, bwd)
-    return sums
+    bit). ``seg`` and ``weight_map`` may be ``None``; the sample tables get no cotangent."""
+    return _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box)
 
 
-class _Static:
-    """A NumPy array hashed by value (the static sample tables), for :func:`_smooth_sums`'s cache."""
+def _smooth_sums_fwd(n_seg, offsets, weights, seg, bin_map, weight_map, box):
+    return _smooth_sums(n_seg, offsets, weights, seg, bin_map, weight_map, box), (offsets, weights, seg, bin_map,
+                                                                                     weight_map, box)
 
-    __slots__ = ("array", "_key")
 
-    def __init__(self, array):
-        self.array = np.asarray(array)
-        self._key = (self.array.shape, self.array.dtype.str, self.array.tobytes())
+def _smooth_sums_bwd(n_seg, res, ct):
+    offsets, weights, seg, bin_map, weight_map, box = res
+    d_box = _bilinear_box_cotangent(offsets, weights, seg, bin_map, weight_map, box, ct)
+    d_map = None
+    if weight_map is not None:  # the weight map's own cotangent: the transpose of the forward pass's hard reads
+        flat, inside, idx = _hard_reads(offsets, seg, bin_map, box)
+        w = jnp.where(inside, jnp.asarray(weights), 0.0) * ct[idx]
+        d_map = jax.ops.segment_sum(w, flat, num_segments=weight_map.size).reshape(weight_map.shape)
+    return None, None, None, None, d_map, d_box
 
-    def __hash__(self):
-        return hash(self._key)
 
-    def __eq__(self, other):
-        return isinstance(other, _Static) and other._key == self._key
+_smooth_sums.defvjp(_smooth_sums_fwd, _smooth_sums_bwd)
 
 
 def _sums(bin_map, box, offsets, weights, *, n_seg: int, seg=None, weight_map=None, gradient: str = "none"):
@@ -268,9 +251,8 @@ def _sums(bin_map, box, offsets, weights, *, n_seg: int, seg=None, weight_map=No
     ``gradient``: their derivative in ``box`` (see :data:`GRADIENTS`); the values are the same."""
     if _check_gradient(gradient) == "none":
         return _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box)
-    key = (_Static(offsets), _Static(weights), None if seg is None else _Static(seg), int(n_seg))
-    wm = jnp.zeros((), jnp.float32) if weight_map is None else jnp.asarray(weight_map, jnp.float32)
-    return _smooth_sums(key, weight_map is not None)(bin_map, wm, box)
+    wm = None if weight_map is None else jnp.asarray(weight_map, jnp.float32)
+    return _smooth_sums(int(n_seg), offsets, weights, seg, bin_map, wm, box)
 
 
 def box_histogram(bin_map: ArrayLike, box: ArrayLike, *, n_bins: int, grid: int = 24, ring: float | None = None,

@@ -58,6 +58,7 @@ def add_parsers(sub) -> None:
     t.add_argument("--start-seed", type=nonneg_int("--start-seed"), default=0, help="seed of the starting points (default 0)")
     t.add_argument("--spread", type=_positive_float("--spread"), default=0.5,
                    help="std of the starts around the preset's values, in unconstrained units (default 0.5)")
+    # A literal: the parsers build without importing JAX; tests/test_tune_cli.py checks it is config.HISTOGRAM_GRADIENTS.
     t.add_argument("--histogram-gradient", choices=("none", "bilinear"), default="none",
                    help="the box histograms' derivative in the boxes: none (default: floor reads, 0) or bilinear "
                         "(that of bilinear reads, so the position parameters also see how moving a particle changes "

@@ -49,8 +49,9 @@ values the forward pass took:
   saliency weights and ``pft_sigma``, which enter only through binned maps
   (the bin of a pixel's value), get none;
 * a ``sqrt`` of a histogram bin or of ``1 - BC`` has an infinite slope at 0;
-  :func:`jaxsal.histogram.capped_sqrt` caps it at ``0.5 / sqrt(1e-8)`` (exact
-  above), so an empty bin gives a large finite derivative instead of ``inf``;
+  :func:`jaxsal.histogram.capped_sqrt` caps it below a floor, exact above
+  (``1e-8``; ``1e-4`` with ``"bilinear"``, :func:`jaxsal.appearance.grad_floor`),
+  so an empty bin gives a large finite derivative instead of ``inf``;
 * the target models' infinite derivatives: the Bhattacharyya coefficient's
   ``sqrt(p_u q_u)`` at an empty model bin (``q_u = 0``) has an infinite
   derivative, which meets a zero one (``update_rate``'s, when the estimate's
@@ -79,8 +80,9 @@ effect that is the main way those parameters act. With
 ``histogram_gradient = "none"`` the gradient does not see it at all (only
 positions -> weighted mean -> loss, every particle's appearance frozen); with
 ``"bilinear"`` it sees the derivative of a smoothed version of it, which
-points the way the loss goes over steps of a pixel or more, not the way a
-central difference of 1e-3 goes. Nor does it see a change of resampling
+agrees with key-averaged central differences at steps of 0.05-0.2 in the
+unconstrained coordinates at least as well as the floor-read gradient
+(experiments/results/tune_gradient_quality.md), not with one of 1e-3. Nor does it see a change of resampling
 ancestors, of the model-update gate, or of the histogram the model update
 reads at the estimate. A central difference of the true loss there is
 dominated by these jumps (on a 6-frame clip: gradient -0.15, differences
