@@ -79,3 +79,16 @@ def test_jit_and_vmap_agree(scene):
         np.testing.assert_allclose(both.den[i], one.den, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(both.num[i], one.num, rtol=1e-4, atol=1e-5)
     assert bool(jnp.all(jnp.isfinite(cf.response(learn(boxes[0]), jnp.zeros((96, 128)), boxes[0], reg=1e-2, **KW))))
+
+
+def test_patch_channels_box_gradient_finite_on_flat_patches():
+    """A window with flat regions (gx = gy = 0) has a finite derivative in the box (the gradient
+    magnitude's sqrt is capped at 0; ``jaxsal tune`` differentiates the template through the box),
+    and the values are plain ``sqrt``'s."""
+    img = jnp.zeros((64, 64)).at[20:40, 20:40].set(1.0)
+    box = jnp.array([30.0, 30.0, 10.0, 10.0])
+    f = lambda b: jnp.sum(cf.patch_channels(img, b, size=32, padding=2.0, n_orientations=4))  # noqa: E731
+    g = jax.grad(f)(box)
+    assert bool(jnp.all(jnp.isfinite(g))) and float(jnp.abs(g[2])) > 0  # the box's size still moves the edges
+    chans = cf.patch_channels(img, box, size=32, padding=2.0, n_orientations=4, window=False)
+    assert chans.shape == (5, 32, 32) and bool(jnp.all(jnp.isfinite(chans)))

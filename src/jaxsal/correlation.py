@@ -44,6 +44,7 @@ import jax.numpy as jnp
 from jax.typing import ArrayLike
 
 from jaxsal.color import atan2
+from jaxsal.histogram import capped_sqrt
 
 __all__ = ["Template", "empty", "window_grid", "patch_channels", "blend", "ridge", "learn", "response", "read_response"]
 
@@ -108,7 +109,9 @@ def patch_channels(intensity: ArrayLike, box: jax.Array, *, size: int, padding: 
     p = jnp.pad(g, 1, mode="edge")
     gx = 0.5 * (p[1:-1, 2:] - p[1:-1, :-2])
     gy = 0.5 * (p[2:, 1:-1] - p[:-2, 1:-1])
-    mag = jnp.sqrt(gx * gx + gy * gy)
+    # sqrt's values; its slope capped at 0, where a flat patch (gx = gy = 0) would give the box's
+    # derivative inf * 0 = NaN (jaxsal tune differentiates the template through the box).
+    mag = capped_sqrt(gx * gx + gy * gy)
     n = int(n_orientations)
     pos = jnp.mod(atan2(gy, gx), jnp.float32(jnp.pi)) * (n / jnp.pi) - 0.5  # bin centres at k + 1/2
     lo = jnp.floor(pos)
