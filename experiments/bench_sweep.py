@@ -11,8 +11,13 @@ two 32-frame chunks) with the default ``full`` tracker (N = 256):
   compile is timed), the total over all ``P``;
 * ratio = sequential time / batched time (= the throughput ratio);
 * memory: the process's peak RSS (each ``P`` runs in its own process);
-* the ``P = 64`` sweep on 4 forced CPU devices
-  (``--xla_force_host_platform_device_count=4``) vs 1, each in its own process.
+* the ``P = 64`` sweep on 1 CPU device, one per core and 4
+  (``--xla_force_host_platform_device_count``), each in its own process.
+
+Every child runs with the XLA flags ``jaxsal sweep`` gives itself
+(:mod:`jaxsal.xla_flags`: the small-loop bound, and one CPU device per core),
+so the P rows are what the command does; the sequential runs are in the same
+process (one tracker runs on the first device).
 
 Targets on this 2-core CPU: issue 6, at P = 64, >= 5x the sequential throughput; issue 15,
 >= 1,000 configuration-frames/s at P = 64 with the default tracker, peak RSS at P = 64 and 256.
@@ -105,8 +110,15 @@ def child(args) -> dict:
     return out
 
 
+def child_flags(devices: int) -> str:
+    """``XLA_FLAGS`` of a child: ``devices`` CPU devices and the console script's small-loop bound."""
+    from jaxsal import xla_flags
+
+    return f"--xla_force_host_platform_device_count={devices} {xla_flags.SMALL_LOOPS}"
+
+
 def run_child(p: int, devices: int, args, sequential: bool) -> dict:
-    env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
+    env = {**os.environ, "XLA_FLAGS": child_flags(devices)}
     cmd = [sys.executable, __file__, "--child", "--p", str(p), "--reps", str(args.reps), "--frames", str(args.frames),
            "--sequence", args.sequence, "--particles", str(args.particles)]
     if sequential:
@@ -148,16 +160,19 @@ def main() -> None:
     ps = [1, 8] if args.quick else [1, 8, 64, 256]
     load0 = os.getloadavg()
     t_start = time.time()
-    rows = [run_child(p, 1, args, sequential=True) for p in ps]
+    from jaxsal import xla_flags
+
+    cores = xla_flags.host_device_count()  # what `jaxsal sweep` asks for
+    rows = [run_child(p, cores, args, sequential=True) for p in ps]
     p_dev = 8 if args.quick else 64
-    dev = [run_child(p_dev, d, args, sequential=False) for d in (1, 4)]
+    dev = [run_child(p_dev, d, args, sequential=False) for d in sorted({1, cores, 4})]
     load1 = os.getloadavg()
     meta = {
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs",
         "python": platform.python_version(), "jax": jax.__version__, "jaxlib": jaxlib.__version__,
         "numpy": np.__version__, "loadavg_start": load0, "loadavg_end": load1,
-        "wall_s": time.time() - t_start,
+        "wall_s": time.time() - t_start, "cores": cores, "xla_flags": child_flags(cores),
         "source": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=HERE, check=False).stdout.strip(),
     }
     result = {"meta": meta, "p_rows": rows, "devices": dev, "args": vars(args)}
@@ -178,6 +193,9 @@ def report(result: dict, out_dir: Path) -> None:
          f"source {meta['source']}, {meta['date']}; load average {load0[0]:.2f} at the start, {load1[0]:.2f} at the end; "
          f"{meta['wall_s']:.0f} s in all."),
         "",
+        (f"XLA flags of every child, as `jaxsal sweep` sets them: `{meta.get('xla_flags', '?')}` (the device count as "
+         f"each row says: the P rows on {rows[0]['devices']} device(s), one per core, like the command)."),
+        "",
         (f"Sequence {r0['sequence']} ({r0['frame_size']}), first {r0['frames']} frames, the default preset `full`, "
          f"N = {args.particles}; configurations drawn around its parameters (lam, svm_gamma, sigma_pos, update_rate). "
          "Batched = `jaxsal.sweep.sweep_sequence` (frame features once per chunk for all P, one block of settings "
@@ -185,12 +203,12 @@ def report(result: dict, out_dir: Path) -> None:
          f"process, after a warm-up. Batched time is the median of {args.reps} calls after the compiling one. "
          "Each P runs in its own process (peak RSS: `ru_maxrss`, JAX's import included)."),
         "",
-        "| P | batched cfg-frames/s | sequential cfg-frames/s | ratio | compile s | peak RSS MiB | max box diff px |",
-        "|---|---|---|---|---|---|---|",
+        "| P | devices | batched cfg-frames/s | sequential cfg-frames/s | ratio | compile s | peak RSS MiB | max box diff px |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['p']} | {r['batched_cfps']:.0f} | {r['sequential_cfps']:.0f} | {r['ratio']:.2f}x | {r['compile_s']:.1f} | "
+            f"| {r['p']} | {r['devices']} | {r['batched_cfps']:.0f} | {r['sequential_cfps']:.0f} | {r['ratio']:.2f}x | {r['compile_s']:.1f} | "
             f"{r['peak_rss_mib']:.0f} | {r['max_box_diff_px']:.2g} |")
     lines += [
         "",
@@ -201,7 +219,9 @@ def report(result: dict, out_dir: Path) -> None:
     ]
     for r in dev:
         lines.append(f"| {r['devices']} | {r.get('block', '')} | {r['batched_cfps']:.0f} | {r['compile_s']:.1f} | {r['peak_rss_mib']:.0f} |")
-    lines += ["", f"4 devices / 1 device throughput: {dev[1]['batched_cfps'] / dev[0]['batched_cfps']:.2f}x", ""]
+    one = next(r for r in dev if r["devices"] == 1)
+    lines += [""] + [f"{r['devices']} devices / 1 device throughput: {r['batched_cfps'] / one['batched_cfps']:.2f}x"
+                     for r in dev if r["devices"] != 1] + [""]
     big = max(rows, key=lambda r: r["p"] if r["p"] <= 64 else -1)
     t_seq = 1e3 / big["sequential_cfps"]
     t_bat = 1e3 / big["batched_cfps"]

@@ -66,3 +66,42 @@ def test_the_console_script_applies_it_and_boxes_are_unchanged():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert f"FLAGS={xla_flags.SMALL_LOOPS}" in out.stdout
+
+
+def test_host_devices_respects_the_callers_count():
+    env = {"XLA_FLAGS": xla_flags.SMALL_LOOPS}
+    assert xla_flags.host_devices(env, count=3)
+    assert env["XLA_FLAGS"] == f"{xla_flags.SMALL_LOOPS} --xla_force_host_platform_device_count=3"
+    assert not xla_flags.host_devices(env, count=8) and env["XLA_FLAGS"].endswith("=3")
+    one = {}
+    assert not xla_flags.host_devices(one, count=1) and "XLA_FLAGS" not in one
+    assert xla_flags.host_device_count() >= 1
+
+
+def _console_flags(*argv):
+    """XLA_FLAGS after the console script ran ``jaxsal ARGV`` (which fails on its arguments, before JAX starts)."""
+    code = (f"import os, sys; sys.argv = ['jaxsal', *{list(argv)!r}]\n"
+            "from jaxsal.cli import main\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "import jax\n"
+            "print('FLAGS=' + os.environ.get('XLA_FLAGS', ''))\n"
+            "print('DEVICES=' + str(jax.device_count()))")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = dict(line.split("=", 1) for line in out.stdout.splitlines() if line.startswith(("FLAGS=", "DEVICES=")))
+    return lines["FLAGS"], int(lines["DEVICES"])
+
+
+def test_sweep_and_tune_get_one_cpu_device_per_core_from_the_console_script(tmp_path):
+    cores = xla_flags.host_device_count()
+    missing = str(tmp_path / "missing")
+    for argv in (("sweep", missing, "--grid", missing + ".toml"), ("tune", missing, "--params", "lam")):
+        flags, devices = _console_flags(*argv)
+        assert xla_flags.SMALL_LOOPS in flags
+        assert (f"--xla_force_host_platform_device_count={cores}" in flags) == (cores > 1), flags
+        assert devices == cores
+    # not for one tracker, nor for a --distributed job (its layout is the caller's)
+    for argv in (("track", missing), ("sweep", missing, "--grid", missing + ".toml", "--distributed")):
+        flags, devices = _console_flags(*argv)
+        assert "xla_force_host_platform_device_count" not in flags and devices == 1

@@ -24,6 +24,20 @@ JAX computation, or export the flag::
 
     export XLA_FLAGS=--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=65536
 
+**One CPU device per core for sweeps.** A sweep (or a tune) shards its
+settings over the devices of a mesh (:func:`jaxsal.sweep.config_mesh`), and
+its boxes are bit for bit the same on any number of devices. On a CPU, JAX
+makes one device unless ``--xla_force_host_platform_device_count`` asks for
+more; with one device per core each core runs its own block of settings,
+which used 2 EPYC cores better than one device with XLA's intra-op threads:
+``full`` at P = 64 on Couple, 2 devices 389 and 422 configuration-frames/s
+against 289 and 305 with one, in alternating runs (4 devices: 385, 393;
+experiments/results/bench_sweep.md). :func:`host_devices` adds the flag;
+``jaxsal sweep`` and ``jaxsal tune`` apply it at start (not with
+``--distributed``, where the job's layout is the caller's, nor when
+``XLA_FLAGS`` already sets a device count). It changes nothing for one
+tracker (``jaxsal track`` runs on the first device).
+
 Example:
     >>> from jaxsal import xla_flags
     >>> env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
@@ -38,7 +52,7 @@ from __future__ import annotations
 import os
 from collections.abc import MutableMapping
 
-__all__ = ["SMALL_LOOP_BYTES", "SMALL_LOOPS", "apply", "small_loops"]
+__all__ = ["SMALL_LOOP_BYTES", "SMALL_LOOPS", "apply", "small_loops", "HOST_DEVICES", "host_device_count", "host_devices"]
 
 SMALL_LOOP_BYTES = 65536
 
@@ -68,4 +82,44 @@ def apply(environ: MutableMapping[str, str] | None = None, *, threshold: int = S
     if "xla_backend_extra_options" in flags:
         return False
     env["XLA_FLAGS"] = f"{flags} {small_loops(threshold)}".strip()
+    return True
+
+
+HOST_DEVICES = "xla_force_host_platform_device_count"
+
+
+def host_device_count() -> int:
+    """The cores this process may run on (its CPU affinity where the OS tells it, else ``os.cpu_count()``)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def host_devices(environ: MutableMapping[str, str] | None = None, *, count: int | None = None) -> bool:
+    """Ask JAX's CPU backend for ``count`` devices (default :func:`host_device_count`) in ``XLA_FLAGS``.
+
+    Nothing is added if ``XLA_FLAGS`` sets a device count already or ``count`` is 1. Like
+    :func:`apply`, it takes effect only if JAX has not started its CPU backend yet; it does not
+    change how many devices an accelerator backend has.
+
+    Returns:
+        True if the flag was added.
+
+    Example:
+        >>> from jaxsal import xla_flags
+        >>> env = {}
+        >>> xla_flags.host_devices(env, count=4), env["XLA_FLAGS"]
+        (True, '--xla_force_host_platform_device_count=4')
+        >>> xla_flags.host_devices(env, count=2), env["XLA_FLAGS"]  # the caller's count stays
+        (False, '--xla_force_host_platform_device_count=4')
+    """
+    env = os.environ if environ is None else environ
+    flags = env.get("XLA_FLAGS", "")
+    n = host_device_count() if count is None else int(count)
+    if n < 1:
+        raise ValueError(f"count must be a positive integer, got {count!r}")
+    if HOST_DEVICES in flags or n == 1:
+        return False
+    env["XLA_FLAGS"] = f"{flags} --{HOST_DEVICES}={n}".strip()
     return True

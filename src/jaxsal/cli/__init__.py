@@ -19,6 +19,7 @@ __all__ = ["main", "build_parser"]
 
 _MODULES = (track, evaluate, sweep, tune, cache, saliency, trax)
 _NO_JAX_CACHE = ("saliency", "cache")
+_SHARDED = ("sweep", "tune")  # the commands whose settings are sharded over a device mesh
 
 
 def build_parser() -> Parser:
@@ -42,12 +43,17 @@ def main(argv: list[str] | None = None) -> int:
 
     Called as the console script (``argv`` None), it first raises XLA:CPU's
     small-loop bound (:func:`jaxsal.xla_flags.apply`: faster, same results)
-    unless ``XLA_FLAGS`` sets backend options already."""
+    unless ``XLA_FLAGS`` sets backend options already, and for ``sweep`` and
+    ``tune`` (not ``--distributed``) asks for one CPU device per core
+    (:func:`jaxsal.xla_flags.host_devices`: their settings are sharded over the
+    devices, with the same results on any number)."""
     if argv is None:
         from jaxsal import xla_flags
 
         xla_flags.apply()
     args = build_parser().parse_args(argv)
+    if argv is None and args.command in _SHARDED and not getattr(args, "distributed", False):
+        xla_flags.host_devices()
     from jaxsal.io import DataError
 
     commands = {name: fn for module in _MODULES for name, fn in module.COMMANDS.items()}
