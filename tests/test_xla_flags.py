@@ -93,15 +93,16 @@ def _console_flags(*argv):
     return lines["FLAGS"], int(lines["DEVICES"])
 
 
-def test_sweep_and_tune_get_one_cpu_device_per_core_from_the_console_script(tmp_path):
+def test_sweep_gets_one_cpu_device_per_core_from_the_console_script(tmp_path):
     cores = xla_flags.host_device_count()
     missing = str(tmp_path / "missing")
-    for argv in (("sweep", missing, "--grid", missing + ".toml"), ("tune", missing, "--params", "lam")):
-        flags, devices = _console_flags(*argv)
-        assert xla_flags.SMALL_LOOPS in flags
-        assert (f"--xla_force_host_platform_device_count={cores}" in flags) == (cores > 1), flags
-        assert devices == cores
-    # not for one tracker, nor for a --distributed job (its layout is the caller's)
-    for argv in (("track", missing), ("sweep", missing, "--grid", missing + ".toml", "--distributed")):
+    flags, devices = _console_flags("sweep", missing, "--grid", missing + ".toml")
+    assert xla_flags.SMALL_LOOPS in flags
+    assert (f"--xla_force_host_platform_device_count={cores}" in flags) == (cores > 1), flags
+    assert devices == cores
+    # not for one tracker, nor tune (its per-device program depends on the device count), nor for a
+    # --distributed job (its layout is the caller's)
+    for argv in (("track", missing), ("tune", missing, "--params", "lam"),
+                 ("sweep", missing, "--grid", missing + ".toml", "--distributed")):
         flags, devices = _console_flags(*argv)
         assert "xla_force_host_platform_device_count" not in flags and devices == 1

@@ -33,10 +33,12 @@ which used 2 EPYC cores better than one device with XLA's intra-op threads:
 ``full`` at P = 64 on Couple, 2 devices 389 and 422 configuration-frames/s
 against 289 and 305 with one, in alternating runs (4 devices: 385, 393;
 experiments/results/bench_sweep.md). :func:`host_devices` adds the flag;
-``jaxsal sweep`` and ``jaxsal tune`` apply it at start (not with
-``--distributed``, where the job's layout is the caller's, nor when
-``XLA_FLAGS`` already sets a device count). It changes nothing for one
-tracker (``jaxsal track`` runs on the first device).
+``jaxsal sweep`` applies it at start (not with ``--distributed``, where the
+job's layout is the caller's, nor when ``XLA_FLAGS`` already sets a device
+count). It changes nothing for one tracker (``jaxsal track`` runs on the
+first device). ``jaxsal tune`` does not take it: its starts are split over
+the devices in blocks of ``starts / devices``, so another device count
+compiles another program, the same only up to round-off.
 
 Example:
     >>> from jaxsal import xla_flags

@@ -19,7 +19,10 @@ __all__ = ["main", "build_parser"]
 
 _MODULES = (track, evaluate, sweep, tune, cache, saliency, trax)
 _NO_JAX_CACHE = ("saliency", "cache")
-_SHARDED = ("sweep", "tune")  # the commands whose settings are sharded over a device mesh
+# The commands given one CPU device per core: a sweep's boxes are bit for bit the same on any device count
+# (each device runs the same fixed-block program). Not tune: its per-device block is its starts / devices,
+# so another device count is another program, equal only to round-off.
+_SHARDED = ("sweep",)
 
 
 def build_parser() -> Parser:
@@ -43,9 +46,9 @@ def main(argv: list[str] | None = None) -> int:
 
     Called as the console script (``argv`` None), it first raises XLA:CPU's
     small-loop bound (:func:`jaxsal.xla_flags.apply`: faster, same results)
-    unless ``XLA_FLAGS`` sets backend options already, and for ``sweep`` and
-    ``tune`` (not ``--distributed``) asks for one CPU device per core
-    (:func:`jaxsal.xla_flags.host_devices`: their settings are sharded over the
+    unless ``XLA_FLAGS`` sets backend options already, and for ``sweep`` (not
+    ``--distributed``) asks for one CPU device per core
+    (:func:`jaxsal.xla_flags.host_devices`: its settings are sharded over the
     devices, with the same results on any number)."""
     if argv is None:
         from jaxsal import xla_flags
