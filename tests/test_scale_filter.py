@@ -94,3 +94,15 @@ def test_scale_features_see_the_size_of_a_centred_target():
     best = jax.jit(jax.vmap(lambda im: scale_filter.best_scale(m, im, b0, step=1.02, reg=1e-2, n_orientations=N_ORI)))(img[1:4])
     truth = gt[1:4, 2] / gt[0, 2]
     np.testing.assert_allclose(np.asarray(best), truth, rtol=0.05)
+
+
+def test_scale_features_box_gradient_finite_on_empty_cells():
+    """A flat image makes every cell's channel vector 0: the cell normalisation's norm has a finite
+    derivative there (capped sqrt), and the features are jnp.linalg.norm's."""
+    f = lambda im, b: scale_filter.scale_features(im, b, n_scales=5, size=16, step=STEP, n_orientations=N_ORI)  # noqa: E731
+    box = jnp.array([32.0, 32.0, 12.0, 10.0])
+    flat = jnp.full((64, 64), 0.5)
+    g = jax.grad(lambda b: jnp.sum(f(flat, b)))(box)
+    assert bool(jnp.all(jnp.isfinite(g)))
+    img = jnp.asarray(textured_image(5, 64, 64), jnp.float32).mean(-1) / 255.0
+    assert bool(jnp.all(jnp.isfinite(jax.grad(lambda b: jnp.sum(f(img, b)))(box))))

@@ -46,6 +46,7 @@ import jax.numpy as jnp
 from jax.typing import ArrayLike
 
 from jaxsal.correlation import blend, n_channels, patch_channels, ridge
+from jaxsal.histogram import capped_sqrt
 
 __all__ = ["ScaleFilter", "empty", "scale_factors", "scale_features", "learn", "response", "best_scale"]
 
@@ -97,7 +98,8 @@ def scale_features(intensity: ArrayLike, box: jax.Array, *, n_scales: int, size:
     c, n = feats.shape[1], size // CELL
     cells = feats.reshape(n_scales, c, n, CELL, n, CELL).mean(axis=(3, 5))  # (S, C, n, n) cell means
     # each cell's channel vector to unit length (HOG's normalisation): layouts, not gradient energy
-    cells = cells / jnp.maximum(jnp.linalg.norm(cells, axis=1, keepdims=True), 1e-6)
+    # (the norm as capped_sqrt of the sum of squares: jnp.linalg.norm's values, a finite derivative at an empty cell)
+    cells = cells / jnp.maximum(capped_sqrt(jnp.sum(cells * cells, axis=1, keepdims=True)), 1e-6)
     feats = cells.reshape(n_scales, -1)
     hann = jnp.hanning(n_scales + 2)[1:-1].astype(jnp.float32)
     return feats * hann[:, None]
