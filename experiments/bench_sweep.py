@@ -14,10 +14,12 @@ two 32-frame chunks) with the default ``full`` tracker (N = 256):
 * the ``P = 64`` sweep on 1 CPU device, one per core and 4
   (``--xla_force_host_platform_device_count``), each in its own process.
 
-Every child runs with the XLA flags ``jaxsal sweep`` gives itself
-(:mod:`jaxsal.xla_flags`: the small-loop bound, and one CPU device per core),
-so the P rows are what the command does; the sequential runs are in the same
-process (one tracker runs on the first device).
+Every child runs with the console script's small-loop bound
+(:mod:`jaxsal.xla_flags`); the P rows run on one CPU device per core, each
+device one full block of ``P / devices`` settings (``jaxsal sweep`` takes as
+many devices as its ``batch``-sized blocks fill: with ``--batch P/2`` this is
+what it does). The sequential runs are in the same process (one tracker runs
+on the first device).
 
 Targets on this 2-core CPU: issue 6, at P = 64, >= 5x the sequential throughput; issue 15,
 >= 1,000 configuration-frames/s at P = 64 with the default tracker, peak RSS at P = 64 and 256.
@@ -194,7 +196,7 @@ def report(result: dict, out_dir: Path) -> None:
          f"{meta['wall_s']:.0f} s in all."),
         "",
         (f"XLA flags of every child, as `jaxsal sweep` sets them: `{meta.get('xla_flags', '?')}` (the device count as "
-         f"each row says: the P rows on {rows[0]['devices']} device(s), one per core, like the command)."),
+         f"each row says: the P rows on {rows[0]['devices']} device(s), one per core, each one block of P / devices)."),
         "",
         (f"Sequence {r0['sequence']} ({r0['frame_size']}), first {r0['frames']} frames, the default preset `full`, "
          f"N = {args.particles}; configurations drawn around its parameters (lam, svm_gamma, sigma_pos, update_rate). "

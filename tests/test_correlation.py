@@ -81,7 +81,7 @@ def test_jit_and_vmap_agree(scene):
     assert bool(jnp.all(jnp.isfinite(cf.response(learn(boxes[0]), jnp.zeros((96, 128)), boxes[0], reg=1e-2, **KW))))
 
 
-def test_patch_channels_box_gradient_finite_on_flat_patches():
+def test_patch_channels_box_gradient_finite_on_flat_patches(monkeypatch):
     """A window with flat regions (gx = gy = 0) has a finite derivative in the box (the gradient
     magnitude's sqrt is capped at 0; ``jaxsal tune`` differentiates the template through the box),
     and the values are plain ``sqrt``'s."""
@@ -90,5 +90,6 @@ def test_patch_channels_box_gradient_finite_on_flat_patches():
     f = lambda b: jnp.sum(cf.patch_channels(img, b, size=32, padding=2.0, n_orientations=4))  # noqa: E731
     g = jax.grad(f)(box)
     assert bool(jnp.all(jnp.isfinite(g))) and float(jnp.abs(g[2])) > 0  # the box's size still moves the edges
-    chans = cf.patch_channels(img, box, size=32, padding=2.0, n_orientations=4, window=False)
-    assert chans.shape == (5, 32, 32) and bool(jnp.all(jnp.isfinite(chans)))
+    chans = cf.patch_channels(img, box, size=32, padding=2.0, n_orientations=4)
+    monkeypatch.setattr(cf, "capped_sqrt", lambda x: jnp.sqrt(x))  # the plain sqrt it replaces
+    np.testing.assert_array_equal(chans, cf.patch_channels(img, box, size=32, padding=2.0, n_orientations=4))

@@ -96,7 +96,7 @@ def test_scale_features_see_the_size_of_a_centred_target():
     np.testing.assert_allclose(np.asarray(best), truth, rtol=0.05)
 
 
-def test_scale_features_box_gradient_finite_on_empty_cells():
+def test_scale_features_box_gradient_finite_on_empty_cells(monkeypatch):
     """A flat image makes every cell's channel vector 0: the cell normalisation's norm has a finite
     derivative there (capped sqrt), and the features are jnp.linalg.norm's."""
     f = lambda im, b: scale_filter.scale_features(im, b, n_scales=5, size=16, step=STEP, n_orientations=N_ORI)  # noqa: E731
@@ -106,3 +106,6 @@ def test_scale_features_box_gradient_finite_on_empty_cells():
     assert bool(jnp.all(jnp.isfinite(g)))
     img = jnp.asarray(textured_image(5, 64, 64), jnp.float32).mean(-1) / 255.0
     assert bool(jnp.all(jnp.isfinite(jax.grad(lambda b: jnp.sum(f(img, b)))(box))))
+    feats = f(img, box)
+    monkeypatch.setattr(scale_filter, "capped_sqrt", lambda x, floor: jnp.sqrt(x))  # the plain norm's values
+    np.testing.assert_array_equal(feats, f(img, box))

@@ -8,6 +8,7 @@ import sys
 
 import jax
 import numpy as np
+import pytest
 
 from jaxsal import xla_flags
 from jaxsal.config import TrackerConfig
@@ -75,34 +76,59 @@ def test_host_devices_respects_the_callers_count():
     assert not xla_flags.host_devices(env, count=8) and env["XLA_FLAGS"].endswith("=3")
     one = {}
     assert not xla_flags.host_devices(one, count=1) and "XLA_FLAGS" not in one
+    jax_env = {"JAX_NUM_CPU_DEVICES": "4"}  # JAX's own variable wins over the flag: leave it alone
+    assert not xla_flags.host_devices(jax_env, count=2) and "XLA_FLAGS" not in jax_env
+    for bad in (0, -1):
+        with pytest.raises(ValueError, match="positive"):
+            xla_flags.host_devices({}, count=bad)
+    with pytest.raises(TypeError):
+        xla_flags.host_devices({}, count=2.5)
     assert xla_flags.host_device_count() >= 1
 
 
-def _console_flags(*argv):
-    """XLA_FLAGS after the console script ran ``jaxsal ARGV`` (which fails on its arguments, before JAX starts)."""
+SWEEP = """[sweep]
+mode = "color"
+particles = 16
+batch = {batch}
+
+[params]
+lam = [10.0, 12.0, 14.0, 16.0]
+"""
+
+
+def _console_flags(tmp_path, *argv):
+    """XLA_FLAGS and JAX's device count after the console script ran ``jaxsal ARGV`` in ``tmp_path``
+    (each ARGV here fails on its missing dataset or file, before JAX starts; the child's cache is its own)."""
     code = (f"import os, sys; sys.argv = ['jaxsal', *{list(argv)!r}]\n"
             "from jaxsal.cli import main\n"
             "try:\n    main()\nexcept SystemExit:\n    pass\n"
             "import jax\n"
             "print('FLAGS=' + os.environ.get('XLA_FLAGS', ''))\n"
             "print('DEVICES=' + str(jax.device_count()))")
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_NUM_CPU_DEVICES")}
+    env["JAXSAL_CACHE"] = str(tmp_path / "cache")
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     lines = dict(line.split("=", 1) for line in out.stdout.splitlines() if line.startswith(("FLAGS=", "DEVICES=")))
     return lines["FLAGS"], int(lines["DEVICES"])
 
 
-def test_sweep_gets_one_cpu_device_per_core_from_the_console_script(tmp_path):
+def test_sweep_takes_a_cpu_device_per_core_that_it_can_fill(tmp_path):
+    """4 settings: with batch 1 up to 4 devices have a block each (capped at the cores); with batch 4
+    one block, one device (a second would compute only padding). Not for one tracker, nor tune (its
+    per-device program depends on the device count), nor a --distributed job (its layout is the caller's).
+    On a one-core machine every case is one device."""
     cores = xla_flags.host_device_count()
     missing = str(tmp_path / "missing")
-    flags, devices = _console_flags("sweep", missing, "--grid", missing + ".toml")
-    assert xla_flags.SMALL_LOOPS in flags
-    assert (f"--xla_force_host_platform_device_count={cores}" in flags) == (cores > 1), flags
-    assert devices == cores
-    # not for one tracker, nor tune (its per-device program depends on the device count), nor for a
-    # --distributed job (its layout is the caller's)
-    for argv in (("track", missing), ("tune", missing, "--params", "lam"),
-                 ("sweep", missing, "--grid", missing + ".toml", "--distributed")):
-        flags, devices = _console_flags(*argv)
-        assert "xla_force_host_platform_device_count" not in flags and devices == 1
+    for batch, want in ((1, min(cores, 4)), (4, 1)):
+        grid = tmp_path / f"b{batch}.toml"
+        grid.write_text(SWEEP.format(batch=batch))
+        flags, devices = _console_flags(tmp_path, "sweep", missing, "--grid", str(grid))
+        assert xla_flags.SMALL_LOOPS in flags
+        assert (f"--xla_force_host_platform_device_count={want}" in flags) == (want > 1), flags
+        assert devices == want, (batch, flags)
+    grid = tmp_path / "b1.toml"
+    for argv in (("track", missing), ("tune", missing, "--params", "lam", "--out", str(tmp_path / "t")),
+                 ("sweep", missing, "--grid", str(grid), "--distributed")):
+        flags, devices = _console_flags(tmp_path, *argv)
+        assert "xla_force_host_platform_device_count" not in flags and devices == 1, argv

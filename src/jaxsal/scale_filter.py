@@ -98,8 +98,9 @@ def scale_features(intensity: ArrayLike, box: jax.Array, *, n_scales: int, size:
     c, n = feats.shape[1], size // CELL
     cells = feats.reshape(n_scales, c, n, CELL, n, CELL).mean(axis=(3, 5))  # (S, C, n, n) cell means
     # each cell's channel vector to unit length (HOG's normalisation): layouts, not gradient energy
-    # (the norm as capped_sqrt of the sum of squares: jnp.linalg.norm's values, a finite derivative at an empty cell)
-    cells = cells / jnp.maximum(capped_sqrt(jnp.sum(cells * cells, axis=1, keepdims=True)), 1e-6)
+    # (the norm as capped_sqrt of the sum of squares: jnp.linalg.norm's values, a finite derivative at an empty
+    # cell; the floor 1e-12, the clamp's 1e-6 squared, keeps it exact wherever the clamp does not take over)
+    cells = cells / jnp.maximum(capped_sqrt(jnp.sum(cells * cells, axis=1, keepdims=True), 1e-12), 1e-6)
     feats = cells.reshape(n_scales, -1)
     hann = jnp.hanning(n_scales + 2)[1:-1].astype(jnp.float32)
     return feats * hann[:, None]

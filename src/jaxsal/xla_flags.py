@@ -24,21 +24,25 @@ JAX computation, or export the flag::
 
     export XLA_FLAGS=--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=65536
 
-**One CPU device per core for sweeps.** A sweep (or a tune) shards its
-settings over the devices of a mesh (:func:`jaxsal.sweep.config_mesh`), and
-its boxes are bit for bit the same on any number of devices. On a CPU, JAX
-makes one device unless ``--xla_force_host_platform_device_count`` asks for
-more; with one device per core each core runs its own block of settings,
-which used 2 EPYC cores better than one device with XLA's intra-op threads:
-``full`` at P = 64 on Couple, 2 devices 389 and 422 configuration-frames/s
-against 289 and 305 with one, in alternating runs (4 devices: 385, 393;
-experiments/results/bench_sweep.md). :func:`host_devices` adds the flag;
-``jaxsal sweep`` applies it at start (not with ``--distributed``, where the
-job's layout is the caller's, nor when ``XLA_FLAGS`` already sets a device
-count). It changes nothing for one tracker (``jaxsal track`` runs on the
-first device). ``jaxsal tune`` does not take it: its starts are split over
-the devices in blocks of ``starts / devices``, so another device count
-compiles another program, the same only up to round-off.
+**CPU devices for sweeps.** A sweep shards its settings over the devices of
+a mesh (:func:`jaxsal.sweep.config_mesh`) in fixed blocks per device, so its
+boxes are bit for bit the same on any number of devices. On a CPU, JAX makes
+one device unless ``--xla_force_host_platform_device_count`` asks for more;
+with one device per core each core runs its own block of settings, which
+used 2 EPYC cores better than one device with XLA's intra-op threads:
+``full`` at P = 64 on Couple (one full block per device), 2 devices 389 and
+422 configuration-frames/s against 289 and 305 with one in two alternating
+pairs, 550 against 437 in experiments/results/bench_sweep.md (4 devices:
+385, 393; 593). :func:`host_devices` adds the flag. ``jaxsal sweep`` applies
+it at start with at most as many devices as it has blocks of ``batch``
+settings to fill (a device without one would compute only padding), not
+with ``--distributed`` (the job's layout is the caller's), nor over a device
+count that ``XLA_FLAGS`` or ``JAX_NUM_CPU_DEVICES`` sets. ``jaxsal tune``
+does not: its starts are split over the devices in blocks of ``starts /
+devices``, so another device count compiles another program, the same only
+up to round-off. :func:`host_device_count` counts the CPUs this process may
+run on, logical ones included (SMT siblings; a container's CPU quota is not
+seen).
 
 Example:
     >>> from jaxsal import xla_flags
@@ -51,6 +55,7 @@ Example:
 
 from __future__ import annotations
 
+import operator
 import os
 from collections.abc import MutableMapping
 
@@ -101,9 +106,9 @@ def host_device_count() -> int:
 def host_devices(environ: MutableMapping[str, str] | None = None, *, count: int | None = None) -> bool:
     """Ask JAX's CPU backend for ``count`` devices (default :func:`host_device_count`) in ``XLA_FLAGS``.
 
-    Nothing is added if ``XLA_FLAGS`` sets a device count already or ``count`` is 1. Like
-    :func:`apply`, it takes effect only if JAX has not started its CPU backend yet; it does not
-    change how many devices an accelerator backend has.
+    Nothing is added if ``XLA_FLAGS`` (or ``JAX_NUM_CPU_DEVICES``) sets a device count already or
+    ``count`` is 1. Like :func:`apply`, it takes effect only if JAX has not started its CPU backend
+    yet; it does not change how many devices an accelerator backend has.
 
     Returns:
         True if the flag was added.
@@ -118,10 +123,10 @@ def host_devices(environ: MutableMapping[str, str] | None = None, *, count: int 
     """
     env = os.environ if environ is None else environ
     flags = env.get("XLA_FLAGS", "")
-    n = host_device_count() if count is None else int(count)
+    n = host_device_count() if count is None else operator.index(count)
     if n < 1:
         raise ValueError(f"count must be a positive integer, got {count!r}")
-    if HOST_DEVICES in flags or n == 1:
+    if HOST_DEVICES in flags or env.get("JAX_NUM_CPU_DEVICES") or n == 1:
         return False
     env["XLA_FLAGS"] = f"{flags} --{HOST_DEVICES}={n}".strip()
     return True

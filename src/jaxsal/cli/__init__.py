@@ -19,10 +19,6 @@ __all__ = ["main", "build_parser"]
 
 _MODULES = (track, evaluate, sweep, tune, cache, saliency, trax)
 _NO_JAX_CACHE = ("saliency", "cache")
-# The commands given one CPU device per core: a sweep's boxes are bit for bit the same on any device count
-# (each device runs the same fixed-block program). Not tune: its per-device block is its starts / devices,
-# so another device count is another program, equal only to round-off.
-_SHARDED = ("sweep",)
 
 
 def build_parser() -> Parser:
@@ -46,17 +42,16 @@ def main(argv: list[str] | None = None) -> int:
 
     Called as the console script (``argv`` None), it first raises XLA:CPU's
     small-loop bound (:func:`jaxsal.xla_flags.apply`: faster, same results)
-    unless ``XLA_FLAGS`` sets backend options already, and for ``sweep`` (not
-    ``--distributed``) asks for one CPU device per core
-    (:func:`jaxsal.xla_flags.host_devices`: its settings are sharded over the
-    devices, with the same results on any number)."""
+    unless ``XLA_FLAGS`` sets backend options already; ``sweep`` then asks for
+    up to one CPU device per core, as many as it has compiled calls to fill
+    (:func:`jaxsal.xla_flags.host_devices`; its boxes are the same on any
+    device count)."""
     if argv is None:
         from jaxsal import xla_flags
 
         xla_flags.apply()
     args = build_parser().parse_args(argv)
-    if argv is None and args.command in _SHARDED and not getattr(args, "distributed", False):
-        xla_flags.host_devices()
+    args.console = argv is None  # jaxsal sweep then picks its CPU device count (before JAX starts)
     from jaxsal.io import DataError
 
     commands = {name: fn for module in _MODULES for name, fn in module.COMMANDS.items()}

@@ -34,6 +34,16 @@ def add_parsers(sub) -> None:
     w.add_argument("--process-id", type=nonneg_int("--process-id"), help="with --distributed: this process's id")
 
 
+def _cpu_devices(n_configs: int, batch: int) -> None:
+    """As the console script, before JAX starts: one CPU device per core, but no more than the sweep's
+    compiled calls of ``batch`` settings fill (``ceil(n_configs / batch)``). Every device runs fixed blocks
+    of ``batch`` settings, so the boxes are the same on any device count, but a device without a block of
+    its own would only compute padding (copies of a setting). A caller's ``XLA_FLAGS`` count stays."""
+    from jaxsal import xla_flags
+
+    xla_flags.host_devices(count=max(1, min(xla_flags.host_device_count(), -(-n_configs // batch))))
+
+
 def cmd_sweep(args) -> int:
     import jax
     from tqdm import tqdm
@@ -46,6 +56,9 @@ def cmd_sweep(args) -> int:
         raise CLIError(f"--random: at most {sweepfile.MAX_CONFIGURATIONS} configurations, got {args.random}")
     configs = sweepfile.configurations(spec, args.random, args.seed)
     valid, bad = sweepfile.split_valid(configs)
+    batch = args.batch or spec.batch
+    if getattr(args, "console", False) and not args.distributed:
+        _cpu_devices(len(valid), batch)
     if args.plot:
         from jaxsal.plots import PlotUnavailable, pyplot
 
@@ -70,7 +83,6 @@ def cmd_sweep(args) -> int:
     config, base = config_params(argparse.Namespace(mode=spec.mode, particles=spec.particles))
     key = jax.random.key(spec.tracker_seed)
     params = params_mod.stack_params(rows, base)
-    batch = args.batch or spec.batch
     mesh = sweep.config_mesh()
     out = Path(args.out)
     say(f"sweep: {len(rows)} configurations x {len(seqs)} sequences, mode {spec.mode}, N={spec.particles}, "

@@ -79,8 +79,9 @@ def count_compilations() -> Iterator[dict[str, int]]:
     Example:
         >>> import jax, jax.numpy as jnp
         >>> f = jax.jit(lambda x: x + 1)
+        >>> x, y = jnp.float32(1), jnp.float32(2)  # made outside: a process's first float32 scalar compiles a conversion
         >>> with count_compilations() as c:
-        ...     _ = f(jnp.float32(1)); _ = f(jnp.float32(2))
+        ...     _ = f(x); _ = f(y)
         >>> c["compiles"]
         1
     """
