@@ -32,10 +32,11 @@ from pathlib import Path
 import _machine  # experiments/_machine.py
 import numpy as np
 
+from jaxsal.config import HISTOGRAM_GRADIENTS as MODES  # ("none", "bilinear"): compared by name below
+
 HERE = Path(__file__).resolve().parent
 DATA = HERE.parent.parent / "shared" / "data" / "otb"
 NAMES = ("lam", "lam_ring", "sigma_pos", "sigma_scale", "sigma_aspect", "velocity", "update_rate")
-MODES = ("none", "bilinear")
 
 
 def main() -> None:

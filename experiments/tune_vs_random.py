@@ -197,19 +197,23 @@ def render(doc: dict) -> str:
 
 
 def main() -> None:
+    from jaxsal.config import HISTOGRAM_GRADIENTS
+
+    d = _DEFAULTS  # one set of defaults for the parser and for the command line a results file prints (_flags)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--targets", nargs="+", default=list(TARGETS))
-    ap.add_argument("--frames", type=int, default=40, help="first T frames of each target (default 40)")
-    ap.add_argument("--mode", default="color")
-    ap.add_argument("--particles", type=int, default=64)
-    ap.add_argument("--starts", type=int, default=4)
-    ap.add_argument("--steps", type=int, default=8)
-    ap.add_argument("--lr", type=float, default=0.1)
-    ap.add_argument("--folds", type=int, default=3)
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--histogram-gradient", choices=("bilinear", "none"), default="bilinear",
-                    help="the box histograms' derivative in the boxes (TrackerConfig.histogram_gradient; default bilinear)")
-    ap.add_argument("--name", default="tune_reduced", help="results file stem under --out (default tune_reduced; "
+    ap.add_argument("--targets", nargs="+", default=d["targets"])
+    ap.add_argument("--frames", type=int, default=d["frames"], help=f"first T frames of each target (default {d['frames']})")
+    ap.add_argument("--mode", default=d["mode"])
+    ap.add_argument("--particles", type=int, default=d["particles"])
+    ap.add_argument("--starts", type=int, default=d["starts"])
+    ap.add_argument("--steps", type=int, default=d["steps"])
+    ap.add_argument("--lr", type=float, default=d["lr"])
+    ap.add_argument("--folds", type=int, default=d["folds"])
+    ap.add_argument("--seeds", type=int, nargs="+", default=d["seeds"])
+    ap.add_argument("--histogram-gradient", choices=HISTOGRAM_GRADIENTS, default=d["histogram_gradient"],
+                    help="the box histograms' derivative in the boxes (TrackerConfig.histogram_gradient; "
+                         f"default {d['histogram_gradient']})")
+    ap.add_argument("--name", default=d["name"], help=f"results file stem under --out (default {d['name']}; "
                     "tune.md is the hand-written summary of the runs)")
     ap.add_argument("--ratio", type=float, help="skip the measurement, count a gradient frame as this many forward frames")
     ap.add_argument("--work", default="/tmp/jaxsal-tune-vs-random")
@@ -258,7 +262,7 @@ def main() -> None:
         x = np.asarray([[d[n] for n in NAMES] for d in draws])
         rounds = {}
         for _ in range(args.ratio_rounds):
-            for mode in ("none", "bilinear"):
+            for mode in HISTOGRAM_GRADIENTS:
                 cfg = config.replace(histogram_gradient=mode)
                 rounds.setdefault(mode, []).append(_ratio(key, cfg, base, seqs[0], frames[seqs[0].name], x[: args.starts], x,
                                                           reps=5))
