@@ -37,6 +37,27 @@ def test_same_boxes_as_track_bgr_and_rgb(clip):
     assert all(isinstance(ok, bool) for ok in oks)
 
 
+def test_one_reused_frame_buffer_gives_the_same_boxes(clip):
+    """cv2.VideoCapture.read(image) refills one buffer frame after frame; update copies the frame
+    in before it returns, so overwriting the buffer (here right after each call, and a
+    non-contiguous view) changes nothing."""
+    bgr = np.ascontiguousarray(clip.frames[..., ::-1])
+    _, want = _run(jaxsal.Tracker(MODE, seed=3, n_particles=N), bgr, clip.boxes[0] - CV)
+    t = jaxsal.Tracker(MODE, seed=3, n_particles=N)
+    buf = bgr[0].copy()
+    t.init(buf, clip.boxes[0] - CV)
+    buf[:] = 0  # init keeps its own copy too
+    got = []
+    for f in bgr[1:]:
+        buf[:] = f
+        got.append(t.update(buf)[1])
+        buf[:] = 255
+    np.testing.assert_array_equal(np.array(got), want)
+    # an RGB view of the BGR frames (negative stride) is read as the same frames
+    _, view = _run(jaxsal.Tracker(MODE, seed=3, rgb=True, n_particles=N), bgr[..., ::-1], clip.boxes[0] - CV)
+    np.testing.assert_array_equal(view, want)
+
+
 def test_confidence_info_and_ok_is_not_lost(clip):
     t = jaxsal.Tracker(MODE, rgb=True, n_particles=N)
     t.init(clip.frames[0], clip.boxes[0] - CV)

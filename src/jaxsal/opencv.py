@@ -26,7 +26,7 @@ parameter values: those are traced), so ``init`` on frames of a new size
 compiles once and frames of a size seen before compile nothing.
 
 Per ``update`` the host does only this: check the frame's shape and dtype,
-``device_put`` it, dispatch the features and the step (asynchronously, back
+dispatch the features (the frame copied in by the call itself) and the step (asynchronously, back
 to back) and wait for one ``(6,)`` transfer (box, confidence, lost); nothing
 is retraced, rebuilt or converted to NumPy (:attr:`Tracker.info` converts
 the last :class:`~jaxsal.state.Info` only when asked).
@@ -229,14 +229,17 @@ class Tracker:
             raise ValueError(f"frame is {a.shape[1]}x{a.shape[0]}, but init saw {self._hw[1]}x{self._hw[0]}: "
                              "call init again for a new frame size")
         p = self._programs
-        f = jax.device_put(a)
         if self._pending is not None:
             first, box = self._pending
-            feats0 = p.features(self.params, self._order, first, p.intensity(self._order, f))
+            feats0 = p.features(self.params, self._order, first, p.intensity(self._order, a))
             self._state = p.init(self._key, self.params, feats0, box)
             self._pending = None
+        # The NumPy frame goes to the compiled program as it is: the call's own argument conversion
+        # copies it 3x faster than a separate jax.device_put (44 vs 122 us for 640x360, more on a
+        # loaded machine: experiments/bench_latency.py's `to_device` row), and the copy is done
+        # before `update` returns (it waits for the step, which needs the features).
         # Dispatched without waiting: the step queues behind the features on the device.
-        feats = p.features(self.params, self._order, f, self._state.prev_intensity)
+        feats = p.features(self.params, self._order, a, self._state.prev_intensity)
         self._state, self._info, summary = p.step(self._key, self.params, self._state, feats)
         s = np.asarray(summary)  # the one wait and transfer of the call: 24 bytes
         self._summary = s
