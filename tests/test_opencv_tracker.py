@@ -38,13 +38,17 @@ def test_same_boxes_as_track_bgr_and_rgb(clip):
 
 
 def test_one_reused_frame_buffer_gives_the_same_boxes(clip):
-    """cv2.VideoCapture.read(image) refills one buffer frame after frame; update copies the frame
-    in before it returns, so overwriting the buffer (here right after each call, and a
-    non-contiguous view) changes nothing."""
+    """cv2.VideoCapture.read(image) refills one buffer frame after frame. JAX's CPU backend reads a
+    page-aligned NumPy argument in place (no copy), so update must not return before its programs
+    have read the frame: overwriting the buffer right after each call changes nothing (nor does
+    a non-contiguous view, which is copied)."""
     bgr = np.ascontiguousarray(clip.frames[..., ::-1])
     _, want = _run(jaxsal.Tracker(MODE, seed=3, n_particles=N), bgr, clip.boxes[0] - CV)
     t = jaxsal.Tracker(MODE, seed=3, n_particles=N)
-    buf = bgr[0].copy()
+    raw = np.zeros(bgr[0].size + 4096, np.uint8)
+    off = -raw.ctypes.data % 4096
+    buf = raw[off:off + bgr[0].size].reshape(bgr[0].shape)  # page-aligned: read in place
+    buf[:] = bgr[0]
     t.init(buf, clip.boxes[0] - CV)
     buf[:] = 0  # init keeps its own copy too
     got = []

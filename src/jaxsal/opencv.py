@@ -235,9 +235,10 @@ class Tracker:
             self._state = p.init(self._key, self.params, feats0, box)
             self._pending = None
         # The NumPy frame goes to the compiled program as it is: the call's own argument conversion
-        # copies it 3x faster than a separate jax.device_put (44 vs 122 us for 640x360, more on a
-        # loaded machine: experiments/bench_latency.py's `to_device` row), and the copy is done
-        # before `update` returns (it waits for the step, which needs the features).
+        # is 3x faster than a separate jax.device_put (44 vs 122 us for 640x360, more on a loaded
+        # machine: experiments/bench_latency.py's `to_device` row). JAX's CPU backend reads an
+        # aligned NumPy buffer in place and runs asynchronously, so the caller may refill the buffer
+        # only because `update` returns after the step, which needs these features, is done.
         # Dispatched without waiting: the step queues behind the features on the device.
         feats = p.features(self.params, self._order, a, self._state.prev_intensity)
         self._state, self._info, summary = p.step(self._key, self.params, self._state, feats)
