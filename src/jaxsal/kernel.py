@@ -277,6 +277,12 @@ def _step(config: TrackerConfig, frame_hw, key: jax.Array, params: TrackerParams
     if config.redetect_candidates:
         cand, valid = redetect.candidate_boxes(maps.saliency, config.redetect_candidates, maps.saliency_factor, state.box[2:])
         boxes = jnp.concatenate([boxes, cand])
+    else:
+        # One more box, the last estimate (its score unused), so that XLA:CPU computes the particles' boxes
+        # once: alone, they were fused into the index computation of every histogram sample (~840 a box), the
+        # propagation recomputed per sample. `fused`, N = 256, DragonBaby: the scan 1.94 against 2.79 ms a
+        # frame, `color` 1.80 against 2.28 (in-process, alternating); boxes bit for bit the same.
+        boxes = jnp.concatenate([boxes, state.box[None]])
     scores, alpha = appearance.score_boxes(config, params, maps, boxes, state.models, state.svm, cf=cf, alpha_from=n)
     log_w = state.log_weights + scores.loglik[:n]
     injected = jnp.zeros((n,), bool)
