@@ -1,4 +1,5 @@
-"""What every experiment records about the machine: the CPU's name and the widest vector instructions it has.
+"""What every experiment records about the machine: the CPU's name and the widest vector instructions it has;
+and the source it ran (:func:`source`).
 
 XLA compiles for the host's instruction set, so two hosts that both call
 themselves "AMD EPYC" round differently when one has AVX-512 and the other
@@ -9,9 +10,20 @@ limits). The name alone does not tell them apart; the name with its ISA does.
 from __future__ import annotations
 
 import platform
+import subprocess
 from pathlib import Path
 
-__all__ = ["cpu"]
+__all__ = ["cpu", "source"]
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def source() -> str:
+    """The checkout's short HEAD, with ``" (modified tree)"`` when ``src/`` has uncommitted changes."""
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+
+    return git("rev-parse", "--short", "HEAD") + (" (modified tree)" if git("status", "--porcelain", "--", "src") else "")
 
 
 def cpu() -> str:

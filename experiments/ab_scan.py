@@ -111,7 +111,7 @@ def main() -> None:
 
     git = lambda *a: subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()  # noqa: E731
     base = git("rev-parse", "--short", args.base)
-    head = git("rev-parse", "--short", "HEAD") + (" (modified tree)" if git("status", "--porcelain", "--", "src") else "")
+    head = _machine.source()
     presets_ = args.presets.split(",")
     t0, load0 = time.perf_counter(), round(os.getloadavg()[0], 2)
     runs = {"base": [], "this": []}

@@ -235,12 +235,6 @@ def _run_child(kind: str, xla_flags: str) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
-def _git() -> str:
-    run = lambda *a: subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True).stdout.strip()  # noqa: E731
-    head = run("rev-parse", "--short", "HEAD")
-    return head + (" (modified tree)" if run("status", "--porcelain", "--", "src") else "")
-
-
 def write_md(res: dict, path: Path) -> None:
     L = []
     a = L.append
@@ -325,7 +319,7 @@ def main() -> None:
     t0 = time.perf_counter()
     res = {"command": "python experiments/compile_profile.py" + (" --quick" if args.quick else ""),
            "machine": f"{_machine.cpu()}, {os.cpu_count()} CPUs", "python": platform.python_version(),
-           "jax": jax.__version__, "git": _git(), "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+           "jax": jax.__version__, "git": _machine.source(), "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
            "load_start": round(os.getloadavg()[0], 2)}
     res["programs"] = _run_child("programs", SMALL_LOOPS)
     res["threads"] = _run_child("threads", SMALL_LOOPS)

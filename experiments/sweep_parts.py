@@ -31,13 +31,11 @@ import datetime
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
 OUT = HERE / "results" / "sweep_parts"
 VARIANTS = {
     "full": {},
@@ -98,7 +96,7 @@ def main() -> None:
                       "saving_ms_per_cfg_frame": 1e3 * float(np.median(full - a)) / n_cf,
                       "cfg_frames_per_s": n_cf / float(np.median(a)), "compile_s": compile_s[name],
                       "round_s": [float(x) for x in a]}
-    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    head = _machine.source()
     res = {"command": "python experiments/sweep_parts.py " + " ".join(sys.argv[1:]), "p": args.p, "rounds": args.rounds,
            "frames": int(frames.shape[0]), "machine": f"{_machine.cpu()}, {os.cpu_count()} CPUs",
            "python": platform.python_version(), "jax": jax.__version__, "git": head,
