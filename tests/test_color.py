@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis.extra.numpy import arrays
 
-from jaxsal.color import atan2, channel_mean, hsi_bin_indices, n_color_bins, rgb_to_hsi, to_float_image
+from jaxsal.color import atan2, channel_mean, hsi_bin_indices, n_color_bins, rgb_bin_indices, rgb_to_hsi, to_float_image
 
 
 def ref_hsi(r, g, b):
@@ -141,3 +141,45 @@ def test_channel_mean_is_jnp_mean(shape):
         got = np.asarray(jax.jit(channel_mean)(x))
         np.testing.assert_array_equal(got, np.asarray(jax.jit(lambda a: jnp.mean(a, axis=-1))(x)))
         np.testing.assert_allclose(got, np.asarray(x, np.float64).mean(axis=-1), rtol=0, atol=2e-7)
+
+
+def _general(frame, bins):
+    return np.asarray(jax.jit(lambda f: hsi_bin_indices(rgb_to_hsi(f), bins))(frame))
+
+
+def _direct(frame, bins):
+    return np.asarray(jax.jit(lambda f: rgb_bin_indices(f, bins))(frame))
+
+
+def test_rgb_bin_indices_equal_the_hue_path_on_every_uint8_colour():
+    # All 2^24 colours as one 4096 x 4096 image: the comparison-based hue bin (uint8 path) gives
+    # exactly the bins of the arctan2 hue for the default (8, 8, 4) and another saturation / intensity split.
+    v = np.arange(256, dtype=np.uint8)
+    img = np.stack(np.meshgrid(v, v, v, indexing="ij"), -1).reshape(4096, 4096, 3)
+    for bins in [(8, 8, 4), (8, 3, 5)]:
+        np.testing.assert_array_equal(_direct(img, bins), _general(img, bins))
+
+
+@pytest.mark.parametrize("n_h", [4, 12, 16, 24])
+def test_rgb_bin_indices_hue_for_other_bin_counts(n_h):
+    # The hue depends only on (x, y) = (2R - G - B, G - B): one colour for every reachable pair.
+    yy, dd = np.meshgrid(np.arange(-255, 256), np.arange(-255, 256), indexing="ij")  # y = G - B, d = R - B
+    lo = np.maximum.reduce([np.zeros_like(yy), -yy, -dd])
+    hi = np.minimum.reduce([np.full_like(yy, 255), 255 - yy, 255 - dd])
+    ok = lo <= hi
+    b = lo[ok]
+    img = np.stack([b + dd[ok], b + yy[ok], b], -1).astype(np.uint8)[None]
+    assert img.shape[1] == 195841
+    np.testing.assert_array_equal(_direct(img, (n_h, 1, 1)), _general(img, (n_h, 1, 1)))
+
+
+def test_rgb_bin_indices_other_inputs_take_the_general_path():
+    rng = np.random.default_rng(5)
+    img = rng.integers(0, 256, (3, 16, 20, 3), dtype=np.uint8)
+    for frame, bins in [(img.astype(np.float32) / 255.0, (8, 8, 4)), (img, (6, 4, 4)), (img, (10, 2, 2))]:
+        np.testing.assert_array_equal(_direct(frame, bins), _general(frame, bins))
+    assert np.asarray(jax.vmap(rgb_bin_indices)(img)).shape == (3, 16, 20)
+    with pytest.raises(ValueError, match="positive"):
+        rgb_bin_indices(img, (8, 0, 4))
+    with pytest.raises(ValueError, match="3 channels"):
+        rgb_bin_indices(np.zeros((4, 4, 4), np.uint8))

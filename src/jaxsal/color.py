@@ -20,11 +20,13 @@ Choices where the paper is loose:
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 from jax.typing import ArrayLike
 
-__all__ = ["rgb_to_hsi", "hsi_bin_indices", "to_float_image", "intensity", "channel_mean", "n_color_bins", "atan2"]
+__all__ = ["rgb_to_hsi", "hsi_bin_indices", "rgb_bin_indices", "to_float_image", "intensity", "channel_mean", "n_color_bins", "atan2"]
 
 _TWO_PI = 2.0 * jnp.pi
 
@@ -116,19 +118,24 @@ def rgb_to_hsi(frame: ArrayLike) -> jax.Array:
         rgb = to_float_image(frame)
         scale = jnp.float32(1.0)
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-    total = r + g + b
-    i = total * (scale / 3.0)
     # arctan2 form of the arccos hue: defined at G = B and on the grey axis.
     theta = atan2(jnp.sqrt(jnp.float32(3.0)) * (g - b), 2.0 * r - g - b)
     h = jnp.mod(theta / _TWO_PI, 1.0)
     h = jnp.where(h >= 1.0, 0.0, h)  # mod of a tiny negative can round to 1.0
+    s, i = _saturation_intensity(r, g, b, scale)
+    return jnp.stack([h, s, i], axis=-1)
+
+
+def _saturation_intensity(r: jax.Array, g: jax.Array, b: jax.Array, scale) -> tuple[jax.Array, jax.Array]:
+    """HSI ``S`` and ``I`` of float32 channels (``scale``: what maps a channel to ``[0, 1]``)."""
+    total = r + g + b
+    i = total * (scale / 3.0)
     safe_total = jnp.where(total > 0, total, 1.0)
     # Elementwise minimum, not jnp.min over the channel axis: the reduction kept
     # XLA:CPU from fusing the conversion (the full-frame bin map took 4.4x longer).
     lo = jnp.minimum(jnp.minimum(r, g), b)
     s = jnp.where(total > 0, (total - 3.0 * lo) / safe_total, 0.0)
-    s = jnp.clip(s, 0.0, 1.0)
-    return jnp.stack([h, s, i], axis=-1)
+    return jnp.clip(s, 0.0, 1.0), i
 
 
 def n_color_bins(bins: tuple[int, int, int] = (8, 8, 4)) -> int:
@@ -157,6 +164,62 @@ def hsi_bin_indices(hsi: ArrayLike, bins: tuple[int, int, int] = (8, 8, 4)) -> j
         raise ValueError(f"bins must be positive, got {bins}")
     hsi = jnp.asarray(hsi, jnp.float32)
     hb = jnp.floor(hsi[..., 0] * n_h + 0.5).astype(jnp.int32) % n_h
-    sb = jnp.clip(jnp.floor(hsi[..., 1] * n_s).astype(jnp.int32), 0, n_s - 1)
-    ib = jnp.clip(jnp.floor(hsi[..., 2] * n_i).astype(jnp.int32), 0, n_i - 1)
+    return _joint_index(hb, hsi[..., 1], hsi[..., 2], (n_h, n_s, n_i))
+
+
+def _joint_index(hb: jax.Array, s: jax.Array, i: jax.Array, bins: tuple[int, int, int]) -> jax.Array:
+    n_h, n_s, n_i = bins
+    sb = jnp.clip(jnp.floor(s * n_s).astype(jnp.int32), 0, n_s - 1)
+    ib = jnp.clip(jnp.floor(i * n_i).astype(jnp.int32), 0, n_i - 1)
     return (hb * n_s + sb) * n_i + ib
+
+
+def _hue_bins_by_comparison(r: jax.Array, g: jax.Array, b: jax.Array, n_h: int) -> jax.Array:
+    """Hue bin of :func:`hsi_bin_indices` (``n_h % 4 == 0``) without the hue itself.
+
+    The hue is ``phi = atan2(sqrt(3) y, x)`` with ``x = 2R - G - B``, ``y = G - B``,
+    and bin ``m`` is centred on ``2 pi m / n_h``; the bins are symmetric under
+    ``y -> -y`` and (``n_h`` even) ``x -> -x``. So fold ``(x, y)`` into the
+    first quadrant, count the bin edges ``(k + 1/2) 2 pi / n_h`` below its angle
+    by comparing ``sqrt(3) |y|`` with ``tan(edge) |x|``, and unfold. No edge lies
+    on a quadrant's border when ``n_h % 4 == 0``, so there are no ties there.
+    """
+    x = 2.0 * r - g - b
+    y = g - b
+    ax = jnp.abs(x)
+    ay = jnp.sqrt(jnp.float32(3.0)) * jnp.abs(y)
+    edges = [math.tan((k + 0.5) * 2.0 * math.pi / n_h) for k in range(n_h // 4)]
+    q = sum((ay > jnp.float32(t) * ax).astype(jnp.int32) for t in edges)
+    m = jnp.where(x >= 0, q, n_h // 2 - q)
+    return jnp.where(y < 0, (n_h - m) % n_h, m)
+
+
+def rgb_bin_indices(frame: ArrayLike, bins: tuple[int, int, int] = (8, 8, 4)) -> jax.Array:
+    """``hsi_bin_indices(rgb_to_hsi(frame), bins)``, the same values, cheaper for ``uint8`` frames.
+
+    For ``uint8`` frames and ``n_h % 4 == 0`` the hue bin is found by comparisons
+    (:func:`_hue_bins_by_comparison`) instead of computing the hue with an
+    ``arctan2`` and rounding it: about half the time of a full-frame bin map on
+    XLA:CPU. Equal on every one of the 2^24 ``uint8`` colours for the default bins and
+    on every ``(2R - G - B, G - B)`` pair (which alone sets the hue) for other
+    ``n_h`` (``tests/test_color.py``). Other inputs take the general path.
+
+    Args:
+      frame: ``(..., 3)`` RGB image, ``uint8`` or float in ``[0, 1]``.
+      bins: ``(n_h, n_s, n_i)``, static.
+
+    Returns:
+      ``int32`` joint bin indices of shape ``frame.shape[:-1]``.
+    """
+    frame = jnp.asarray(frame)
+    n_h, n_s, n_i = (int(v) for v in bins)
+    if min(n_h, n_s, n_i) < 1:
+        raise ValueError(f"bins must be positive, got {bins}")
+    if frame.dtype != jnp.uint8 or n_h % 4:
+        return hsi_bin_indices(rgb_to_hsi(frame), bins)
+    if frame.shape[-1:] != (3,):
+        raise ValueError(f"frame must have 3 channels in its last axis, got shape {frame.shape}")
+    rgb = frame.astype(jnp.float32)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    s, i = _saturation_intensity(r, g, b, jnp.float32(1.0 / 255.0))
+    return _joint_index(_hue_bins_by_comparison(r, g, b, n_h), s, i, (n_h, n_s, n_i))

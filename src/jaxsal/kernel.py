@@ -92,7 +92,7 @@ from jax.typing import ArrayLike
 
 from jaxsal import appearance, particle, redetect, svm
 from jaxsal.boxes import cxcywh_to_xywh, xywh_to_cxcywh
-from jaxsal.color import channel_mean, hsi_bin_indices, rgb_to_hsi, to_float_image
+from jaxsal.color import channel_mean, rgb_bin_indices, to_float_image
 from jaxsal.config import SVM_NEGATIVES, SVM_POSITIVES, TrackerConfig
 from jaxsal.gradient import orientation_bins
 from jaxsal.params import TrackerParams
@@ -157,7 +157,7 @@ def _color_maps(config: TrackerConfig, frame: jax.Array):
     """HSI bin map and, with the shape cue, gradient orientation bins and magnitudes, at the colour resolution."""
     k = appearance.color_factor(config, frame.shape[0], frame.shape[1])
     rgb = downsample(frame, k) if k > 1 else frame
-    bins = hsi_bin_indices(rgb_to_hsi(rgb), config.color_bins).astype(bin_dtype(config.n_color))
+    bins = rgb_bin_indices(rgb, config.color_bins).astype(bin_dtype(config.n_color))
     gray = channel_mean(to_float_image(rgb)) if (config.gradient_bins or config.cf_size or config.dsst_scales) else None
     ori = mag = None
     if config.gradient_bins:
