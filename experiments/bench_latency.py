@@ -199,6 +199,7 @@ def main() -> None:
         from jaxsal import xla_flags
 
         xla_flags.apply()
+        xla_flags.unroll_threefry()
 
     env = environment()
     import jaxsal

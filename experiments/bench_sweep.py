@@ -68,9 +68,10 @@ def child(args) -> dict:
     import jax
     import numpy as np
 
-    from jaxsal import datasets, presets, sweep
+    from jaxsal import datasets, presets, sweep, xla_flags
     from jaxsal.tracker import track
 
+    xla_flags.unroll_threefry()  # as the jaxsal command does
     seq = next(s for s in datasets.list_sequences(DATA) if s.name == args.sequence)
     frames = np.asarray(datasets.load_frames(seq)[: args.frames])
     box = seq.init_box

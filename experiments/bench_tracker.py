@@ -573,6 +573,7 @@ def main():
     args = ap.parse_args()
     if not args.xla_default:  # as the jaxsal command does, before JAX starts its backend (jax.devices() below)
         xla_flags.apply()
+        xla_flags.unroll_threefry()
     t_start = time.perf_counter()
     load_start = [round(x, 2) for x in os.getloadavg()]
     rep_run, rep_prof = (2, 3) if args.quick else (5, 10)

@@ -59,6 +59,7 @@ def main() -> None:
     from jaxsal import xla_flags
 
     xla_flags.apply()  # as the jaxsal command (one device: the variants share this process's cores)
+    xla_flags.unroll_threefry()
     import _machine
     import jax
     import numpy as np

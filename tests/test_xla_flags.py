@@ -132,3 +132,39 @@ def test_sweep_takes_a_cpu_device_per_core_that_it_can_fill(tmp_path):
                  ("sweep", missing, "--grid", str(grid), "--distributed")):
         flags, devices = _console_flags(tmp_path, *argv)
         assert "xla_force_host_platform_device_count" not in flags and devices == 1, argv
+
+
+UNROLL_CHILD = """
+import json
+import jax, numpy as np
+from jaxsal import xla_flags
+from jaxsal.config import TrackerConfig
+from jaxsal.params import TrackerParams
+from jaxsal.synthetic import synthetic_clip
+from jaxsal.tracker import track
+f = lambda k: jax.random.normal(k, (1000,))
+rolled = jax.jit(f).lower(jax.random.key(1)).as_text()
+a = np.asarray(jax.jit(f)(jax.random.key(1)))
+done = xla_flags.unroll_threefry()
+g = lambda k: jax.random.normal(k, (1000,))  # another function: lowered anew
+unrolled = jax.jit(g).lower(jax.random.key(1)).as_text()
+b = np.asarray(jax.jit(g)(jax.random.key(1)))
+clip = synthetic_clip(seed=3, n_frames=11, height=48, width=64, occlusion=None)
+cfg = TrackerConfig(n_particles=32, chunk=4, grid=12, saliency_grid=8, long_side=40)
+_, info = track(jax.random.key(0), cfg, TrackerParams(), clip.frames, clip.boxes[0])
+print(json.dumps({"done": done, "loop_before": "stablehlo.while" in rolled, "loop_after": "stablehlo.while" in unrolled,
+                  "same_draws": bool(np.array_equal(a, b)), "box": np.asarray(info.box).tolist()}))
+"""
+
+
+def test_unrolled_threefry_lowers_without_the_loop_and_keeps_every_bit():
+    # In a child: the registration is process-wide. This process lowers threefry rolled (JAX's default).
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = subprocess.run([sys.executable, "-c", UNROLL_CHILD], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    child = json.loads(out.stdout.strip().splitlines()[-1])
+    assert child["done"] and child["loop_before"] and not child["loop_after"]
+    assert child["same_draws"]
+    clip = synthetic_clip(seed=3, n_frames=11, height=48, width=64, occlusion=None)
+    _, info = track(jax.random.key(0), CFG, TrackerParams(), clip.frames, clip.boxes[0])
+    np.testing.assert_array_equal(np.asarray(child["box"], np.float32), np.asarray(info.box))

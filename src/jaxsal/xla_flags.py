@@ -16,6 +16,11 @@ launch by launch with XLA's intra-op threads. Measured on 2 EPYC cores,
 140-166 FPS): a small gain at best on this machine's noise. Boxes are bit
 for bit the same. A larger bound, 1 MiB, was slower than the default.
 
+**The random numbers' hash.** JAX lowers ``threefry2x32`` on the CPU as a
+rolled loop; :func:`unroll_threefry` registers JAX's unrolled lowering for
+the CPU instead: the same bits, fewer launches (the ``full`` scan ~5-9 %
+faster a frame with the small-loop bound). The ``jaxsal`` command does both.
+
 The setting is process-wide and read once, when JAX starts its CPU backend
 (the first computation), so a library cannot set it for its caller: the
 ``jaxsal`` command applies it at start (unless ``XLA_FLAGS`` already sets
@@ -59,7 +64,8 @@ import operator
 import os
 from collections.abc import MutableMapping
 
-__all__ = ["SMALL_LOOP_BYTES", "SMALL_LOOPS", "apply", "small_loops", "HOST_DEVICES", "host_device_count", "host_devices"]
+__all__ = ["SMALL_LOOP_BYTES", "SMALL_LOOPS", "apply", "small_loops", "HOST_DEVICES", "host_device_count", "host_devices",
+           "unroll_threefry"]
 
 SMALL_LOOP_BYTES = 65536
 
@@ -129,4 +135,33 @@ def host_devices(environ: MutableMapping[str, str] | None = None, *, count: int 
     if HOST_DEVICES in flags or env.get("JAX_NUM_CPU_DEVICES") or n == 1:
         return False
     env["XLA_FLAGS"] = f"{flags} --{HOST_DEVICES}={n}".strip()
+    return True
+
+
+def unroll_threefry() -> bool:
+    """Lower JAX's ``threefry2x32`` on the CPU as one straight-line computation: the same random bits.
+
+    On the CPU JAX emits the hash's 5 rounds as a rolled ``while`` loop (to keep
+    programs small), which XLA:CPU runs trip by trip; the tracker draws its
+    particle noise, resampling and ASVM samples with it every frame. Registering
+    JAX's own unrolled lowering (the one it uses on other platforms) for the CPU
+    computes the same bits with fewer kernel launches: the ``full`` scan at N = 256
+    on 640x360 frames ~5-9 % faster per frame with :func:`apply`'s small-loop bound,
+    1-12 % without (in-process, alternating; boxes bit for bit the same), compile
+    time unchanged. It changes how every later JAX program of this process lowers
+    the primitive (not what it computes), so like :func:`apply` it is the caller's
+    choice: the ``jaxsal`` command makes it at start. It uses JAX internals
+    (``jax._src.random.threefry2x32``); where they are missing nothing is changed.
+
+    Returns:
+        True if the lowering was registered.
+    """
+    try:
+        from jax._src.interpreters import mlir
+        from jax._src.random import threefry2x32 as _tf
+
+        prim, rule = _tf.threefry2x32_p, _tf._threefry2x32_lowering_rule
+    except (ImportError, AttributeError):
+        return False
+    mlir.register_lowering(prim, rule, platform="cpu")
     return True

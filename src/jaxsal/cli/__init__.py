@@ -42,7 +42,9 @@ def main(argv: list[str] | None = None) -> int:
 
     Called as the console script (``argv`` None), it first raises XLA:CPU's
     small-loop bound (:func:`jaxsal.xla_flags.apply`: faster, same results)
-    unless ``XLA_FLAGS`` sets backend options already; ``sweep`` then asks for
+    unless ``XLA_FLAGS`` sets backend options already and lowers the random
+    numbers' hash without its rolled loop (:func:`jaxsal.xla_flags.unroll_threefry`:
+    the same bits, fewer kernel launches); ``sweep`` then asks for
     up to one CPU device per core, as many as it has compiled calls to fill
     (:func:`jaxsal.xla_flags.host_devices`; its boxes are the same on any
     device count)."""
@@ -50,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         from jaxsal import xla_flags
 
         xla_flags.apply()
+        xla_flags.unroll_threefry()
     args = build_parser().parse_args(argv)
     args.console = argv is None  # jaxsal sweep then picks its CPU device count (before JAX starts)
     from jaxsal.io import DataError
