@@ -182,12 +182,19 @@ def _hard_reads(offsets, seg, bin_map, box):
 
 
 def _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box):
-    """The per-segment sums of the samples' weights, each sample read at the pixel that contains it."""
+    """The per-segment sums of the samples' weights, each sample read at the pixel that contains it.
+
+    A sample outside the map adds its weight to one more segment, ``n_seg``, which is dropped,
+    instead of adding 0 where it falls: the kept sums are the same bit for bit (``x + 0 = x``), and
+    the scatter's updates are the samples' constant weight table rather than one masked per box,
+    which XLA:CPU computed in a fusion of its own that re-derived every sample's position
+    (the scan of ``fused`` at N = 256 ~1.5x faster a frame; experiments/results/ab_histogram.md)."""
     flat, inside, idx = _hard_reads(offsets, seg, bin_map, box)
-    w = jnp.where(inside, jnp.asarray(weights), 0.0)
+    w = jnp.asarray(weights, jnp.float32)
     if weight_map is not None:
         w = w * jnp.asarray(weight_map, jnp.float32).reshape(-1)[flat]
-    return jax.ops.segment_sum(w, idx, num_segments=n_seg, indices_are_sorted=False)
+    idx = jnp.where(inside, idx, n_seg)
+    return jax.ops.segment_sum(w, idx, num_segments=n_seg + 1, indices_are_sorted=False)[:n_seg]
 
 
 def _bilinear_box_cotangent(offsets, weights, seg, bin_map, weight_map, box, ct):
