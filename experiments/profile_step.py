@@ -47,7 +47,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsal import datasets, kernel, presets
+from jaxsal import datasets, kernel, presets, xla_flags
 
 ROOT = Path(__file__).resolve().parents[1]
 OTB = ROOT.parent / "shared" / "data" / "otb"
@@ -158,8 +158,15 @@ def main():
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS))
     ap.add_argument("--variant-sizes", nargs="+", default=["640x360"], help="sizes that run every variant (the rest: full, colour)")
     ap.add_argument("--out", type=Path, default=OUT / "profile_step")
+    ap.add_argument("--xla-default", action="store_true",
+                    help="JAX's defaults: no jaxsal.xla_flags.apply() / unroll_threefry() (the jaxsal command makes both)")
     a = ap.parse_args()
+    if not a.xla_default:  # as the jaxsal command does, before JAX starts its backend (the first computation)
+        xla_flags.apply()
+        xla_flags.unroll_threefry()
     info = machine()
+    info["xla"] = ("JAX's defaults (`--xla-default`)" if a.xla_default else
+                   f"`XLA_FLAGS={os.environ.get('XLA_FLAGS', '')}` and `xla_flags.unroll_threefry()`, as the `jaxsal` command")
     t_start = time.time()
     rows = []
     for size in a.sizes:
@@ -194,7 +201,8 @@ def write_md(res, path: Path):
         "# Where the default tracker's frame goes (issue 15)", "",
         "Reproduce: `experiments/peers/.venv/bin/python experiments/profile_step.py` (the peers' environment has OpenCV's CSRT; with `.venv` the CSRT rows are left out)", "",
         f"{m['date']}: {m['cpu']}, {m['cores']} cores; Python {m['python']}, JAX {m['jax']}, NumPy {m['numpy']}; source {m['git']}. "
-        f"Load average at start {[round(v, 2) for v in m['load_start']]}, at end {[round(v, 2) for v in m['load_end']]}; {m['seconds']:.0f} s.", "",
+        f"Load average at start {[round(v, 2) for v in m['load_start']]}, at end {[round(v, 2) for v in m['load_end']]}; {m['seconds']:.0f} s. "
+        f"XLA: {m.get('xla', 'JAX defaults (before 2026-12-21 the script set no flags)')}.", "",
         f"DragonBaby's first {res['frames']} frames (resized for the other sizes), preset `full` at N = 256 unless named; "
         f"`features` = jitted `kernel.features` on the chunk, `step` = jitted `kernel.scan` over the chunk's precomputed features; "
         f"the variants of a size compiled first, then timed interleaved in {res['repeats']} rounds (each round calls every "
