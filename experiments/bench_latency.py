@@ -263,7 +263,8 @@ def markdown(r: dict) -> str:
         f"{r['sequence']} {r['frame_size']}, {r['frames_per_pass']} frames a pass, mode `{r['mode']}`, "
         f"N = {r['n_particles']}; {r['timed_passes']} timed passes after a warm-up pass, jaxsal and CSRT alternating "
         "pass by pass in one process; frames decoded to BGR before timing.", "",
-        ("XLA flags: `XLA_FLAGS=" + e.get("xla_flags", "") + "` (`jaxsal.xla_flags.apply()`, as the `jaxsal` command "
+        ("XLA flags: `XLA_FLAGS=" + e.get("xla_flags", "") + "` (`jaxsal.xla_flags.apply()`, and "
+         "`unroll_threefry()` since 2026-12-21 15:00, as the `jaxsal` command "
          "does: XLA:CPU runs the step's small loops as one kernel each; bench_latency.xla_default.md is the same run at "
          "JAX's defaults, `--xla-default`)." if "xla_backend_extra_options" in e.get("xla_flags", "") else
          "XLA flags: JAX's defaults (`--xla-default`; bench_latency.md runs with `jaxsal.xla_flags.apply()`)."), "",

@@ -439,7 +439,7 @@ def write_md(res: dict, path: Path):
       + (f" (uncommitted: {'; '.join(res['git']['src_modified_in_tree'])})" if res['git']['src_modified_in_tree'] else "")
       + ". NumPy with OPENBLAS_NUM_THREADS=1.\n")
     fl = res.get("xla_flags", "")
-    a(f"XLA flags: `XLA_FLAGS={fl}` (`jaxsal.xla_flags.apply()`, as the `jaxsal` command does; "
+    a(f"XLA flags: `XLA_FLAGS={fl}` (`jaxsal.xla_flags.apply()`, and `unroll_threefry()` since 2026-12-21 15:00, as the `jaxsal` command does; "
       "bench_tracker.xla_default.md: the same at JAX's defaults, `--xla-default`).\n" if "xla_backend_extra_options" in fl
       else "XLA flags: JAX's defaults (`--xla-default`; bench_tracker.md runs with `jaxsal.xla_flags.apply()`).\n")
     if res["src_changed_during_run"]:
