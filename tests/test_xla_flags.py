@@ -168,3 +168,10 @@ def test_unrolled_threefry_lowers_without_the_loop_and_keeps_every_bit():
     clip = synthetic_clip(seed=3, n_frames=11, height=48, width=64, occlusion=None)
     _, info = track(jax.random.key(0), CFG, TrackerParams(), clip.frames, clip.boxes[0])
     np.testing.assert_array_equal(np.asarray(child["box"], np.float32), np.asarray(info.box))
+
+
+def test_unroll_threefry_is_a_no_op_where_jax_lacks_the_internals(monkeypatch):
+    import jax._src.random.threefry2x32 as tf
+
+    monkeypatch.delattr(tf, "_threefry2x32_lowering_rule")
+    assert xla_flags.unroll_threefry() is False
