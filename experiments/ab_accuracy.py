@@ -34,13 +34,17 @@ ROOT = HERE.parent
 DATA = ROOT.parent / "shared" / "data" / "otb"
 
 
-def _evals(tree: Path, preset: str, seeds: list[int], work: Path) -> subprocess.Popen:
-    """One process that runs ``jaxsal eval`` of ``tree`` for every seed in turn (its own compile cache)."""
+def _evals(tree: Path, preset: str, seeds: list[int], work: Path, xla_flags: str | None = None) -> subprocess.Popen:
+    """One process that runs ``jaxsal eval`` of ``tree`` for every seed in turn (its own compile cache;
+    ``xla_flags``: its ``XLA_FLAGS``, else the command's own)."""
     cmds = []
     for s in seeds:
         cmds.append(f"{sys.executable} -m jaxsal.cli eval {DATA} --mode {preset} --seed {s} --results {work / f's{s}'}"
                     f" > {work / f's{s}.log'} 2>&1")
     env = dict(os.environ, PYTHONPATH=str(tree / "src"), JAXSAL_CACHE=str(work / "cache"), PYTHONWARNINGS="ignore")
+    env.pop("XLA_FLAGS", None)
+    if xla_flags is not None:
+        env["XLA_FLAGS"] = xla_flags
     work.mkdir(parents=True, exist_ok=True)
     return subprocess.Popen(" && ".join(cmds), shell=True, env=env, cwd=work)
 
@@ -52,6 +56,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--name", default="ab_accuracy")
     ap.add_argument("--note", default="", help="what the change is (one line, into the results file)")
+    ap.add_argument("--base-xla-flags", help="XLA_FLAGS of the base side (e.g. the small-loop bound at XLA's default, "
+                    "1024, to measure jaxsal.xla_flags.apply() itself with --base HEAD)")
     args = ap.parse_args()
     sys.path.insert(0, str(HERE))
     import _machine
@@ -65,7 +71,7 @@ def main() -> None:
         wt = Path(td) / "base"
         git("worktree", "add", "--detach", str(wt), base)
         try:
-            procs = {"base": _evals(wt, args.preset, args.seeds, Path(td) / "run-base"),
+            procs = {"base": _evals(wt, args.preset, args.seeds, Path(td) / "run-base", args.base_xla_flags),
                      "this": _evals(ROOT, args.preset, args.seeds, Path(td) / "run-this")}
             for side, p in procs.items():
                 if p.wait() != 0:
@@ -83,6 +89,8 @@ def main() -> None:
     mean = {side: {s: float(np.mean([res[side][s][t] for t in targets])) for s in args.seeds} for side in res}
     over = {side: float(np.mean(list(mean[side].values()))) for side in res}
     change = over["this"] - over["base"]
+    if args.base_xla_flags is not None:
+        base = f"{base} with XLA_FLAGS={args.base_xla_flags}"
     doc = {"command": "python experiments/ab_accuracy.py " + shlex.join(sys.argv[1:]), "note": args.note, "base": base,
            "this": this, "preset": args.preset, "seeds": args.seeds, "machine": f"{_machine.cpu()}, {os.cpu_count()} CPUs",
            "python": platform.python_version(), "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),

@@ -1,4 +1,4 @@
-"""XLA:CPU settings that make jaxsal's programs faster without changing a result.
+"""XLA:CPU settings that make jaxsal's programs faster (one of them changes round-off, see below).
 
 XLA's CPU backend runs a while loop's body one kernel launch per operation
 per trip unless the body moves less than ``xla_cpu_small_while_loop_byte_threshold``
@@ -13,8 +13,15 @@ launch by launch with XLA's intra-op threads. Measured on 2 EPYC cores,
 4.67-5.34 ms in eight short runs; bench_latency.md: 5.87 / 4.24 against
 5.10 / 5.13 ms), chunked ``track`` between 5 % slower and 16 % faster
 (bench_tracker.md 205 against 214 FPS; a synthetic clip 167-185 against
-140-166 FPS): a small gain at best on this machine's noise. Boxes are bit
-for bit the same. A larger bound, 1 MiB, was slower than the default.
+140-166 FPS): a small gain at best on this machine's noise. The boxes are
+bit for bit the same for the modes without the ASVM (``fused``, on DragonBaby
+and Couple, 120 frames) and on the test suite's small clip, but **not for
+``full``**: there the hoisted loops round differently (the first difference
+3e-5 px at frame 19 of Couple and 31 of DragonBaby, which a particle filter
+then grows into another track, as another seed would). Its accuracy effect
+has not been measured apart (issue 15's rule: mean AUC within 0.005); every
+``full`` result the experiments record ran with the flag unless it says
+otherwise. A larger bound, 1 MiB, was slower than the default.
 
 **The random numbers' hash.** JAX lowers ``threefry2x32`` on the CPU as a
 rolled loop; :func:`unroll_threefry` registers JAX's unrolled lowering for

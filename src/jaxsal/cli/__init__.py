@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``jaxsal`` console script; returns the exit status.
 
     Called as the console script (``argv`` None), it first raises XLA:CPU's
-    small-loop bound (:func:`jaxsal.xla_flags.apply`: faster, same results)
+    small-loop bound (:func:`jaxsal.xla_flags.apply`: faster; ``full``'s boxes move by round-off)
     unless ``XLA_FLAGS`` sets backend options already and lowers the random
     numbers' hash without its rolled loop (:func:`jaxsal.xla_flags.unroll_threefry`:
     the same bits, fewer kernel launches); ``sweep`` then asks for
