@@ -18,10 +18,10 @@ bit for bit the same for the modes without the ASVM (``fused``, on DragonBaby
 and Couple, 120 frames) and on the test suite's small clip, but **not for
 ``full``**: there the hoisted loops round differently (the first difference
 3e-5 px at frame 19 of Couple and 31 of DragonBaby, which a particle filter
-then grows into another track, as another seed would). Its accuracy effect
-has not been measured apart (issue 15's rule: mean AUC within 0.005); every
-``full`` result the experiments record ran with the flag unless it says
-otherwise. A larger bound, 1 MiB, was slower than the default.
+then grows into another track, as another seed would). Its accuracy effect,
+``full`` on all 19 targets with six seeds (experiments/ab_accuracy.py,
+ab_accuracy_small_loops.md): mean AUC 0.5334 with it, 0.5344 without (-0.0011,
+within issue 15's 0.005; the two three-seed halves -0.011 and +0.009). A larger bound, 1 MiB, was slower than the default.
 
 **The random numbers' hash.** JAX lowers ``threefry2x32`` on the CPU as a
 rolled loop; :func:`unroll_threefry` registers JAX's unrolled lowering for
