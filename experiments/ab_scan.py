@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import hashlib
 import json
 import os
 import platform
@@ -30,58 +29,41 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-DATA = ROOT.parent / "shared" / "data" / "otb"
 OUT = HERE / "results" / "ab_scan"
-SMALL_LOOPS = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=65536"
 
 
 def child(presets_: list[str], rounds: int) -> dict:
+    import _scan_ab
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
     import jaxsal
-    from jaxsal import datasets, kernel, presets, tracker
-    from jaxsal.params import check_params
 
-    seq = datasets.load_sequence(DATA / "DragonBaby")
-    frames = np.asarray(datasets.load_frames(seq)[:97])
-    hw = tuple(frames.shape[1:3])
+    seq, frames = _scan_ab.load()
     out = {"jaxsal_file": jaxsal.__file__}
     for mode in presets_:
-        cfg, prm = presets.preset(mode, n_particles=256)
-        prm = check_params(prm)
-        key = jax.random.key(0)
-        state, _ = tracker._init_program(cfg, hw, None, jax.random.fold_in(key, 0), prm, jnp.asarray(frames[0]),
-                                         jnp.asarray(seq.init_box, jnp.float32), jnp.asarray(frames[1]))
-        feats = [tracker._chunk_features(cfg, hw, None, prm, state, jnp.asarray(frames[1 + 32 * i:33 + 32 * i]))
-                 for i in range(3)]
-        k = kernel.build(cfg, hw)
-        scan = jax.jit(k.scan)
-        valid = jnp.ones(32, bool)
-        keys = [tracker.frame_keys(key, 1 + 32 * i, 32) for i in range(3)]
-
-        def run(scan=scan, state=state, keys=keys, prm=prm, feats=feats, valid=valid):
-            s, boxes = state, []
-            for i in range(3):
-                s, info = scan(keys[i], prm, s, feats[i], valid)
-                boxes.append(np.asarray(info.box))  # waits
-            return np.concatenate(boxes)
-
-        boxes = run()  # compile + warm-up
-        run()
+        s = _scan_ab.setup(mode, seq, frames)
+        scan = jax.jit(s.kernel.scan)
+        boxes = _scan_ab.run(scan, s)  # compile + warm-up
+        _scan_ab.run(scan, s)
         times = []
         for _ in range(rounds):
             t = time.perf_counter()
-            run()
-            times.append((time.perf_counter() - t) / 96)
-        out[mode] = {"ms_per_frame": 1e3 * float(np.median(times)),
-                     "boxes_sha1": hashlib.sha1(boxes.tobytes()).hexdigest()[:16]}
+            _scan_ab.run(scan, s)
+            times.append((time.perf_counter() - t) / _scan_ab.FRAMES)
+        out[mode] = {"ms_per_frame": 1e3 * float(np.median(times)), "boxes_sha1": _scan_ab.sha1(boxes)}
     return out
 
 
+def _small_loops() -> str:
+    """The small-loop flag as the jaxsal command sets it (this tree's jaxsal; the children may import another)."""
+    from jaxsal import xla_flags
+
+    return xla_flags.SMALL_LOOPS
+
+
 def _child_run(src: Path, presets_: list[str], rounds: int) -> dict:
-    env = dict(os.environ, XLA_FLAGS=SMALL_LOOPS, PYTHONPATH=str(src / "src"), PYTHONWARNINGS="ignore")
+    env = dict(os.environ, XLA_FLAGS=_small_loops(), PYTHONPATH=str(src / "src"), PYTHONWARNINGS="ignore")
     p = subprocess.run([sys.executable, __file__, "--child", ",".join(presets_), "--rounds", str(rounds)],
                        env=env, capture_output=True, text=True, cwd=ROOT)
     if p.returncode != 0:
@@ -140,7 +122,7 @@ def main() -> None:
          f"`{res['command']}` on {res['machine']}, Python {res['python']}, {res['date']}; load average {load0} at the "
          f"start, {res['load_end']} at the end; {res['seconds']:.0f} s. Base {base}, this tree {head}. DragonBaby "
          f"640x360, N = 256, `kernel.scan` over 3 chunks of 32 frames' precomputed features, median of {args.rounds} "
-         f"passes per process, {args.pairs} pairs of processes alternating; `XLA_FLAGS={SMALL_LOOPS}`.\n",
+         f"passes per process, {args.pairs} pairs of processes alternating; `XLA_FLAGS={_small_loops()}`.\n",
          "| preset | base ms/frame (per process) | this ms/frame (per process) | base / this (medians) | boxes |",
          "|---|---|---|---|---|"]
     for mode, r in rows.items():

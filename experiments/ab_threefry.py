@@ -18,17 +18,13 @@ Writes experiments/results/ab_threefry.{md,json} (``ab_threefry.xla_default.*`` 
 from __future__ import annotations
 
 import argparse
-import datetime
-import hashlib
-import json
+import contextlib
 import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-DATA = HERE.parent.parent / "shared" / "data" / "otb"
 
 
 def main() -> None:
@@ -42,83 +38,27 @@ def main() -> None:
 
     if not args.xla_default:
         xla_flags.apply()
-    import _machine
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
+    import _scan_ab
     from jax._src.interpreters import mlir
     from jax._src.random import threefry2x32 as tf
 
-    from jaxsal import datasets, kernel, presets, tracker
-    from jaxsal.params import check_params
-
     t_all, load0 = time.time(), os.getloadavg()
-    seq = datasets.load_sequence(DATA / "DragonBaby")
-    frames = np.asarray(datasets.load_frames(seq)[:97])
-    hw = tuple(frames.shape[1:3])
-    lowerings = {"rolled": tf._threefry2x32_cpu_lowering_rule, "unrolled": tf._threefry2x32_lowering_rule}
-    rows = {}
-    for mode in args.presets.split(","):
-        cfg, prm = presets.preset(mode, n_particles=256)
-        prm = check_params(prm)
-        key = jax.random.key(0)
-        state, _ = tracker._init_program(cfg, hw, None, jax.random.fold_in(key, 0), prm, jnp.asarray(frames[0]),
-                                         jnp.asarray(seq.init_box, jnp.float32), jnp.asarray(frames[1]))
-        feats = [tracker._chunk_features(cfg, hw, None, prm, state, jnp.asarray(frames[1 + 32 * i:33 + 32 * i]))
-                 for i in range(3)]
-        k = kernel.build(cfg, hw)
-        valid = jnp.ones(32, bool)
-        keys = [tracker.frame_keys(key, 1 + 32 * i, 32) for i in range(3)]
-        progs, compile_s = {}, {}
-        for name, rule in lowerings.items():
-            mlir.register_lowering(tf.threefry2x32_p, rule, platform="cpu")
-            t0 = time.perf_counter()
-            progs[name] = jax.jit(lambda *a, k=k: k.scan(*a)).lower(keys[0], prm, state, feats[0], valid).compile()
-            compile_s[name] = time.perf_counter() - t0
-        mlir.register_lowering(tf.threefry2x32_p, lowerings["rolled"], platform="cpu")
 
-        def run(p, state=state, keys=keys, prm=prm, feats=feats, valid=valid):
-            s, boxes = state, []
-            for i in range(3):
-                s, info = p(keys[i], prm, s, feats[i], valid)
-                boxes.append(np.asarray(info.box))  # waits
-            return np.concatenate(boxes)
+    @contextlib.contextmanager
+    def lowered(rule):
+        mlir.register_lowering(tf.threefry2x32_p, rule, platform="cpu")
+        try:
+            yield
+        finally:  # back to JAX's CPU default
+            mlir.register_lowering(tf.threefry2x32_p, tf._threefry2x32_cpu_lowering_rule, platform="cpu")
 
-        sha = {n: hashlib.sha1(run(p).tobytes()).hexdigest()[:16] for n, p in progs.items()}
-        ts = {n: [] for n in progs}
-        for r in range(args.rounds):
-            for n in (list(progs) if r % 2 == 0 else list(progs)[::-1]):
-                t0 = time.perf_counter()
-                run(progs[n])
-                ts[n].append((time.perf_counter() - t0) / 96)
-        med = {n: 1e3 * float(np.median(v)) for n, v in ts.items()}
-        rows[mode] = {"ms_per_frame": med, "speedup": med["rolled"] / med["unrolled"], "compile_s": compile_s,
-                      "boxes_sha1": sha, "boxes_equal": len(set(sha.values())) == 1, "times_ms": {n: [1e3 * x for x in v] for n, v in ts.items()}}
-        print(mode, {n: round(v, 3) for n, v in med.items()}, f"{rows[mode]['speedup']:.3f}x", sha, flush=True)
-
-    flags = os.environ.get("XLA_FLAGS", "")
-    doc = {"date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"), "machine": _machine.cpu(),
-           "cores": os.cpu_count(), "python": platform.python_version(), "jax": jax.__version__, "source": _machine.source(),
-           "xla_flags": flags, "load_start": load0, "load_end": os.getloadavg(), "wall_s": time.time() - t_all,
-           "rounds": args.rounds, "rows": rows}
-    stem = "ab_threefry.xla_default" if args.xla_default else "ab_threefry"
-    out = HERE / "results"
-    (out / f"{stem}.json").write_text(json.dumps(doc, indent=1) + "\n")
-    lines = ["# threefry2x32 rolled (JAX's CPU lowering) against unrolled (`xla_flags.unroll_threefry`)", "",
-             f"Reproduce: `.venv/bin/python experiments/ab_threefry.py{' --xla-default' if args.xla_default else ''}`", "",
-             f"{doc['date']}: {doc['machine']}, {doc['cores']} cores; Python {doc['python']}, JAX {doc['jax']}; source "
-             f"{doc['source']}; `XLA_FLAGS={flags}`. Load average at start {[round(x, 2) for x in load0]}, at end "
-             f"{[round(x, 2) for x in doc['load_end']]}; {doc['wall_s']:.0f} s.", "",
-             "The kernel's `scan` over 3 chunks of 32 DragonBaby frames (640x360, N = 256, features precomputed), "
-             f"compiled once with each lowering in this process; median over {args.rounds} rounds, alternating.", "",
-             "| preset | rolled ms/frame | unrolled ms/frame | speed-up | compile s (rolled / unrolled) | boxes |",
-             "|---|---|---|---|---|---|"]
-    for mode, r in rows.items():
-        m, c = r["ms_per_frame"], r["compile_s"]
-        lines.append(f"| {mode} | {m['rolled']:.3f} | {m['unrolled']:.3f} | **{r['speedup']:.2f}x** | {c['rolled']:.1f} / "
-                     f"{c['unrolled']:.1f} | {'bit for bit the same' if r['boxes_equal'] else '**differ**'} |")
-    (out / f"{stem}.md").write_text("\n".join(lines) + "\n")
-    print("wrote", out / f"{stem}.md", flush=True)
+    variants = {"rolled": lambda: lowered(tf._threefry2x32_cpu_lowering_rule),
+                "unrolled": lambda: lowered(tf._threefry2x32_lowering_rule)}
+    rows = _scan_ab.compare(args.presets.split(","), variants, args.rounds)
+    _scan_ab.report("ab_threefry.xla_default" if args.xla_default else "ab_threefry",
+                    "# threefry2x32 rolled (JAX's CPU lowering) against unrolled (`xla_flags.unroll_threefry`)",
+                    "ab_threefry.py", args.xla_default, "each lowering", {"rolled": "rolled", "unrolled": "unrolled"},
+                    rows, args.rounds, t_all, load0)
 
 
 if __name__ == "__main__":

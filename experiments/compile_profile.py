@@ -51,6 +51,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 DATA = ROOT.parent / "shared" / "data" / "otb"
 OUT = HERE / "results" / "compile_profile"
+# = jaxsal.xla_flags.SMALL_LOOPS, spelled out: importing jaxsal here would import JAX before child_programs times it
 SMALL_LOOPS = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=65536"
 VARIANTS = {
     "full": {},
