@@ -19,7 +19,8 @@ from jaxsal.tracker import track
 # test_tracker.py's config and clip: the in-process program is compiled there already
 CFG = TrackerConfig(n_particles=32, chunk=4, grid=12, saliency_grid=8, long_side=40)
 
-CHILD = """
+# A child's tracker run: CFG on the clip below, its boxes in `info` (the children's own lines print them).
+TRACK = """
 import json, sys
 import jax, numpy as np
 from jaxsal.config import TrackerConfig
@@ -29,8 +30,16 @@ from jaxsal.tracker import track
 clip = synthetic_clip(seed=3, n_frames=11, height=48, width=64, occlusion=None)
 cfg = TrackerConfig(n_particles=32, chunk=4, grid=12, saliency_grid=8, long_side=40)
 _, info = track(jax.random.key(0), cfg, TrackerParams(), clip.frames, clip.boxes[0])
+"""
+CHILD = TRACK + """
 print(json.dumps({"flags": __import__("os").environ.get("XLA_FLAGS", ""), "box": np.asarray(info.box).tolist()}))
 """
+
+
+def _track_here():
+    """TRACK's run in this process (whose XLA settings are JAX's defaults)."""
+    clip = synthetic_clip(seed=3, n_frames=11, height=48, width=64, occlusion=None)
+    return track(jax.random.key(0), CFG, TrackerParams(), clip.frames, clip.boxes[0])[1]
 
 
 def test_apply_adds_once_and_keeps_the_callers_backend_options():
@@ -55,8 +64,7 @@ def test_the_console_script_applies_it_and_boxes_are_unchanged():
     child = json.loads(out.stdout.strip().splitlines()[-1])
     assert xla_flags.SMALL_LOOPS in child["flags"]
     assert "xla_backend_extra_options" not in os.environ.get("XLA_FLAGS", "")  # this process runs the defaults
-    clip = synthetic_clip(seed=3, n_frames=11, height=48, width=64, occlusion=None)
-    _, info = track(jax.random.key(0), CFG, TrackerParams(), clip.frames, clip.boxes[0])
+    info = _track_here()
     np.testing.assert_array_equal(np.asarray(child["box"], np.float32), np.asarray(info.box))
     # the console script (argv None) adds it; main(argv) from a program does not touch the environment
     code = ("import os, sys; sys.argv = ['jaxsal', '--version']\n"
@@ -135,13 +143,8 @@ def test_sweep_takes_a_cpu_device_per_core_that_it_can_fill(tmp_path):
 
 
 UNROLL_CHILD = """
-import json
 import jax, numpy as np
 from jaxsal import xla_flags
-from jaxsal.config import TrackerConfig
-from jaxsal.params import TrackerParams
-from jaxsal.synthetic import synthetic_clip
-from jaxsal.tracker import track
 f = lambda k: jax.random.normal(k, (1000,))
 rolled = jax.jit(f).lower(jax.random.key(1)).as_text()
 a = np.asarray(jax.jit(f)(jax.random.key(1)))
@@ -149,9 +152,7 @@ done = xla_flags.unroll_threefry()
 g = lambda k: jax.random.normal(k, (1000,))  # another function: lowered anew
 unrolled = jax.jit(g).lower(jax.random.key(1)).as_text()
 b = np.asarray(jax.jit(g)(jax.random.key(1)))
-clip = synthetic_clip(seed=3, n_frames=11, height=48, width=64, occlusion=None)
-cfg = TrackerConfig(n_particles=32, chunk=4, grid=12, saliency_grid=8, long_side=40)
-_, info = track(jax.random.key(0), cfg, TrackerParams(), clip.frames, clip.boxes[0])
+""" + TRACK + """
 print(json.dumps({"done": done, "loop_before": "stablehlo.while" in rolled, "loop_after": "stablehlo.while" in unrolled,
                   "same_draws": bool(np.array_equal(a, b)), "box": np.asarray(info.box).tolist()}))
 """
@@ -165,8 +166,7 @@ def test_unrolled_threefry_lowers_without_the_loop_and_keeps_every_bit():
     child = json.loads(out.stdout.strip().splitlines()[-1])
     assert child["done"] and child["loop_before"] and not child["loop_after"]
     assert child["same_draws"]
-    clip = synthetic_clip(seed=3, n_frames=11, height=48, width=64, occlusion=None)
-    _, info = track(jax.random.key(0), CFG, TrackerParams(), clip.frames, clip.boxes[0])
+    info = _track_here()
     np.testing.assert_array_equal(np.asarray(child["box"], np.float32), np.asarray(info.box))
 
 

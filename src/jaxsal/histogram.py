@@ -188,7 +188,7 @@ def _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box):
     instead of adding 0 where it falls: the kept sums are the same bit for bit (``x + 0 = x``), and
     the scatter's updates are the samples' constant weight table rather than one masked per box,
     which XLA:CPU computed in a fusion of its own that re-derived every sample's position
-    (the scan of ``fused`` at N = 256 ~1.5x faster a frame; experiments/results/ab_histogram.md)."""
+    (the scan at N = 256: ``fused`` 1.27x, ``color`` 1.49x faster a frame; experiments/results/ab_histogram.md)."""
     flat, inside, idx = _hard_reads(offsets, seg, bin_map, box)
     w = jnp.asarray(weights, jnp.float32)
     if weight_map is not None:
