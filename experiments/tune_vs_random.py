@@ -55,6 +55,7 @@ DATA = HERE.parent.parent / "shared" / "data" / "otb"
 TARGETS = ("Couple", "Crossing", "Girl", "Jogging-1", "MotorRolling", "vot2015_bag")  # the dev targets (examples/sweep.toml)
 NAMES = ("lam", "lam_ring", "sigma_pos", "sigma_scale", "sigma_aspect", "velocity", "update_rate")
 FRACTIONS = (0.125, 0.25, 0.5, 1.0)
+SCREEN_DRAWS = 4096  # with --screen: the one list of random draws both searches take theirs from (its first rows)
 
 
 def _spec(mode: str, particles: int):
@@ -118,7 +119,8 @@ def _ratio(key, config, base, seq, frames, starts, settings, reps=3) -> dict:
 
 
 _DEFAULTS = {"targets": list(TARGETS), "frames": 40, "mode": "color", "particles": 64, "starts": 4, "steps": 8, "lr": 0.1,
-             "folds": 3, "seeds": [0, 1, 2], "ratio": None, "histogram_gradient": "none", "name": "tune_reduced"}
+             "folds": 3, "seeds": [0, 1, 2], "ratio": None, "histogram_gradient": "none", "name": "tune_reduced",
+             "screen": None}
 
 
 def _flags(a: dict) -> str:
@@ -148,11 +150,15 @@ def render(doc: dict) -> str:
         f"on {doc['machine']}, Python {doc['python']}, jax {doc['jax']}, source {doc['source']} (+ working tree), "
         f"{doc['date']}; load average {doc['load_start']:.1f} at the start, {doc['load_end']:.1f} at the end; "
         f"{doc['wall_s'] / 60:.0f} min.", "",
-        f"Searched: {', '.join(doc['names'])} (the rest at the preset's values). Random search: "
-        "`jaxsal sweep --random P --seed s` draws (`sweepfile.configurations`) from `experiments/sweeps/select_color.toml`'s "
-        "ranges of these names:", "", "```toml", doc["ranges"], "```", "",
-        f"Gradient search: `jaxsal.tune.cross_validate_search`, per fold {a['starts']} starts = "
-        f"`configurations(spec, {a['starts']}, seed)` (random draws from the same ranges), {a['steps']} Adam steps (lr {a['lr']} in the unconstrained coordinates), "
+        f"Searched: {', '.join(doc['names'])} (the rest at the preset's values). Random search: " + (
+            f"the first P of `configurations(spec, {SCREEN_DRAWS}, seed)`" if a.get("screen") else
+            "`jaxsal sweep --random P --seed s` draws (`sweepfile.configurations`)") +
+        " from `experiments/sweeps/select_color.toml`'s ranges of these names:", "", "```toml", doc["ranges"], "```", "",
+        f"Gradient search: `jaxsal.tune.cross_validate_search`, per fold {a['starts']} starts = " + (
+            f"the {a['starts']} best by training AUC of the random search's own first {a['screen']} draws "
+            "(`screen_top`), scored first and counted in the budget, so below "
+            f"{a['screen']} settings' cost it is the random search" if a.get("screen") else
+            f"`configurations(spec, {a['starts']}, seed)` (random draws from the same ranges)") + f", {a['steps']} Adam steps (lr {a['lr']} in the unconstrained coordinates), "
         f"box histograms differentiated as `histogram_gradient = \"{a.get('histogram_gradient', 'none')}\"` "
         "(`jaxsal.histogram`), "
         "all training targets in every step, iterates scored by true AUC from each step's own forward pass, the last by "
@@ -213,6 +219,8 @@ def main() -> None:
     ap.add_argument("--histogram-gradient", choices=HISTOGRAM_GRADIENTS, default=d["histogram_gradient"],
                     help="the box histograms' derivative in the boxes (TrackerConfig.histogram_gradient; "
                          f"default {d['histogram_gradient']})")
+    ap.add_argument("--screen", type=int, default=d["screen"], metavar="K",
+                    help="screen the random search's first K draws and descend from the best --starts (screen_top)")
     ap.add_argument("--name", default=d["name"], help=f"results file stem under --out (default {d['name']}; "
                     "tune.md is the hand-written summary of the runs)")
     ap.add_argument("--ratio", type=float, help="skip the measurement, count a gradient frame as this many forward frames")
@@ -294,16 +302,22 @@ def main() -> None:
     for seed in args.seeds:
         t_seed = time.time()
         # Gradient: one search per fold, from S draws of the same ranges (configurations(spec, S, seed)).
-        draws0 = sweepfile.configurations(spec, args.starts, seed)
+        # With --screen K: the random search's own first K draws, the best --starts of them descended. The draws of
+        # `configurations` are not prefixes of one another (each name draws all K values in turn), so with --screen
+        # both searches take theirs from one list of SCREEN_DRAWS draws.
+        draws0 = (sweepfile.configurations(spec, SCREEN_DRAWS, seed)[: args.screen] if args.screen else
+                  sweepfile.configurations(spec, args.starts, seed))
         starts = np.asarray([[d[n] for n in NAMES] for d in draws0])
+        tag = f"{args.histogram_gradient}{f'-screen{args.screen}' if args.screen else ''}-seed{seed}"
         tcv = tune.cross_validate_search(key, config, base, NAMES, seqs, starts, k=args.folds, fold_seed=0, final=False,
-                                         out=work / f"{args.histogram_gradient}-seed{seed}", programs=programs, steps=args.steps,
-                                         learning_rate=args.lr, load_frames=load)
+                                         out=work / tag, programs=programs, steps=args.steps, learning_rate=args.lr,
+                                         load_frames=load, screen_top=args.starts if args.screen else None)
         t_tune = time.time() - t_seed
         budget = [s.cost.total(r) for s in tcv.searches]  # per fold, forward frames
         # Random: enough draws for the largest fold budget.
         p_max = max(int(math.floor(b / f)) for b, f in zip(budget, f_train))
-        draws = sweepfile.configurations(spec, p_max, seed)
+        draws = (sweepfile.configurations(spec, SCREEN_DRAWS, seed)[:p_max] if args.screen else
+                 sweepfile.configurations(spec, p_max, seed))
         t1 = time.time()
         rnd = sweep.evaluate_params(key, config, stack_params([{n: d[n] for n in NAMES} for d in draws], base), seqs,
                                     store=work / "store", load_frames=load)
@@ -324,7 +338,7 @@ def main() -> None:
                     it = s.iterates[bi]
                     steps_seen.append(max(q.step for q in s.iterates if q.cost.total(r) <= frac * budget[i]))
                     ev = sweep.evaluate_params(key, config, stack_params([it.values], base), [seqs[j] for j in test],
-                                               store=work / f"{args.histogram_gradient}-seed{seed}", load_frames=load)
+                                               store=work / tag, load_frames=load)
                     per_seq_g.update({names_s[j]: float(ev.auc[0, c]) for c, j in enumerate(test)})
                 else:
                     steps_seen.append(None)

@@ -285,3 +285,36 @@ def test_bilinear_histogram_gradient_lets_descent_move_the_positions(setup):
     it = b.iterates[N_STARTS + 2]  # step 1, start 2
     ev = sweep.evaluate_params(key, config, stack_params([it.values], base), [seq], load_frames=lambda s: frames)
     np.testing.assert_allclose(it.auc, ev.auc[0], atol=0.02)
+
+
+def test_screen_top_descends_from_the_best_of_a_pool_and_resumes(setup, tmp_path):
+    # screen_top: every pool row is scored first (true AUC, each counted at its own cost in pool order, step -1),
+    # and the descent starts from the best screen_top of them, best first; a resumed search does not screen again.
+    config, base, programs = setup
+    frames, boxes = clip(3)
+    seq = datasets.Sequence("c3", None, None, boxes, (), boxes[0], T)
+    pool = descent.random_starts(5, base, NAMES, N_STARTS + 3, spread=0.8)
+    key = jax.random.key(0)
+    kw = dict(load_frames=lambda s: frames, programs=programs, screen_top=N_STARTS, checkpoint=tmp_path / "ck.json",
+              learning_rate=0.1)
+    with pytest.raises(descent.TuneError, match="screen_top"):
+        descent.search(key, config, base, NAMES, [seq], pool, steps=1, **{**kw, "screen_top": N_STARTS + 4})
+    res = descent.search(key, config, base, NAMES, [seq], pool, steps=1, **kw)
+    screen = [it for it in res.iterates if it.source == "screen"]
+    assert [(it.step, it.start) for it in screen] == [(-1, i) for i in range(N_STARTS + 3)]
+    assert [it.cost.forward_frames for it in screen] == [(i + 1) * (T - 1) for i in range(N_STARTS + 3)]
+    aucs = np.asarray([it.mean_auc for it in screen])
+    top = sorted(range(len(aucs)), key=lambda i: (-aucs[i], i))[:N_STARTS]
+    assert res.screened == top and len(set(np.round(aucs, 6))) > 1  # the pool's scores differ: the order means something
+    step0 = [it for it in res.iterates if it.step == 0]
+    assert [it.start for it in step0] == list(range(N_STARTS))
+    for it, row in zip(step0, top):  # the descent's starts are the screened rows (through u: to float32 round-off)
+        np.testing.assert_allclose([it.values[n] for n in NAMES], [screen[row].values[n] for n in NAMES], rtol=1e-5)
+        np.testing.assert_allclose(it.auc, screen[row].auc, atol=0.02)
+    assert res.iterates[res.best].mean_auc >= aucs.max()  # the best iterate may be a screened one
+    assert res.cost.forward_frames == (2 * N_STARTS + 3) * (T - 1)  # the pool, then the final iterates' scoring
+    more = descent.search(key, config, base, NAMES, [seq], pool, steps=2, **kw)  # resume: one more step, no new screen
+    assert more.screened == top and more.steps_done == 2
+    sig = lambda its: [(it.step, it.start, it.values, it.mean_auc, it.cost, it.source) for it in its]  # noqa: E731
+    assert sig(more.iterates[: len(res.iterates)]) == sig(res.iterates)
+    assert sum(it.source == "screen" for it in more.iterates) == N_STARTS + 3

@@ -88,6 +88,22 @@ def test_tune_cross_validated_tables_and_resume(data, tmp_path, capsys):
     assert json.loads((out / "results.json").read_text())["configurations"] == rows
 
 
+def test_tune_screen_scores_the_pool_first(data, tmp_path, capsys):
+    # --screen K: K starts (the preset first) scored by true AUC, the descent from the best --starts of them.
+    out = tmp_path / "screen"
+    assert main(["tune", str(data), *COMMON, "--screen", "10", "--steps", "0", "--out", str(out)]) == 0
+    cap = capsys.readouterr().out
+    assert "from 9 starts (the best of 10)" in cap and "the preset's values:" in cap
+    doc = json.loads((out / "results.json").read_text())
+    rows = doc["configurations"]
+    screen = {r["start"]: r for r in rows if r["scored_by"] == "screen"}
+    assert sorted(screen) == list(range(10)) and all(r["step"] == -1 for r in screen.values())
+    assert len(doc["starts"]) == 10 and doc["screen"] == 10
+    ranked = sorted(range(10), key=lambda i: (-screen[i]["mean_auc"], i))
+    assert doc["screened"] == ranked[:9]  # the pool's best 9, best first
+    assert doc["cost"] == {"gradient_frames": 0, "forward_frames": (10 + 9) * 2 * 5}  # the pool, then the 9 starts
+
+
 @pytest.mark.parametrize(("params", "needles"), [
     ("lam,lamm", ["--params", "unknown parameter 'lamm'", "did you mean 'lam'"]),
     ("lam,n_particles", ["n_particles is a TrackerConfig field", "not a float parameter"]),
@@ -114,6 +130,8 @@ def test_tune_other_bad_input(data, tmp_path, capsys):
     _one_line_error(capsys, "nodata")
     assert main(["tune", str(data), *COMMON, "--sequences", "S1", "Nope"]) == 2
     _one_line_error(capsys, "Nope")
+    assert main(["tune", str(data), *COMMON, "--screen", "4", "--out", str(tmp_path / "o")]) == 2
+    _one_line_error(capsys, "--screen 4: must be at least --starts (9)")
 
 
 def test_tune_nan_gradient_stops_with_a_message_and_keeps_results(data, tmp_path, capsys, monkeypatch):

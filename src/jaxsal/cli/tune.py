@@ -55,6 +55,9 @@ def add_parsers(sub) -> None:
     t.add_argument("--particles", type=positive_int("--particles"), default=64, help="particle count N (default 64)")
     t.add_argument("--seed", type=nonneg_int("--seed"), default=0, help="the tracker's random seed (default 0)")
     t.add_argument("--starts", type=positive_int("--starts"), default=4, help="starting points searched at once (default 4)")
+    t.add_argument("--screen", type=positive_int("--screen"), metavar="K",
+                   help="score K starting points first (the preset's values and K-1 perturbations, by true AUC) and "
+                        "descend from the best --starts of them (default: descend from every start)")
     t.add_argument("--start-seed", type=nonneg_int("--start-seed"), default=0, help="seed of the starting points (default 0)")
     t.add_argument("--spread", type=_positive_float("--spread"), default=0.5,
                    help="std of the starts around the preset's values, in unconstrained units (default 0.5)")
@@ -131,15 +134,19 @@ def cmd_tune(args) -> int:
     n_train = len(seqs) - (-(-len(seqs) // args.folds) if args.folds else 0)
     if args.batch_sequences is not None and args.batch_sequences > n_train:
         raise CLIError(f"--batch-sequences {args.batch_sequences}: a search has only {n_train} sequences")
+    if args.screen is not None and args.screen < args.starts:
+        raise CLIError(f"--screen {args.screen}: must be at least --starts ({args.starts})")
     start_distributed(args)
     lead = jax.process_index() == 0
     say = print if lead else (lambda *a, **k: None)
     key = jax.random.key(args.seed)
-    starts = tune.random_starts(args.start_seed, base, names, args.starts, spread=args.spread)
+    starts = tune.random_starts(args.start_seed, base, names, args.screen or args.starts, spread=args.spread)
     mesh = sweep.config_mesh()
     kwargs = dict(steps=args.steps, learning_rate=args.lr, batch_sequences=args.batch_sequences, eval_every=args.eval_every,
+                  screen_top=None if args.screen is None else args.starts,
                   mesh=mesh, **({} if args.batch is None else {"block": args.batch}))
-    say(f"tune: {', '.join(names)} from {args.starts} starts, {args.steps} steps, {len(seqs)} sequences"
+    say(f"tune: {', '.join(names)} from {args.starts} starts"
+        f"{f' (the best of {args.screen})' if args.screen else ''}, {args.steps} steps, {len(seqs)} sequences"
         f"{f', {args.folds} folds' if args.folds else ''}, mode {args.mode}, N={args.particles}, "
         f"{mesh.devices.size} device(s) in {jax.process_count()} process(es)")
     bar = tqdm(total=None, desc="tune", unit="frame", unit_scale=True, file=sys.stderr, disable=None if lead else True)
@@ -157,6 +164,7 @@ def cmd_tune(args) -> int:
     extra = {
         "command": "tune", "dataset": str(args.dataset), "mode": args.mode, "particles": args.particles,
         "tracker_seed": args.seed, "swept": list(names), "starts": starts.tolist(), "start_seed": args.start_seed,
+        "screen": args.screen, "screened": final.screened,
         "spread": args.spread, "steps": args.steps, "learning_rate": args.lr, "histogram_gradient": args.histogram_gradient,
         "batch_sequences": args.batch_sequences,
         "eval_every": args.eval_every, "max_frames": args.max_frames, "sequences": final.sequences,
@@ -180,7 +188,7 @@ def cmd_tune(args) -> int:
         say(f"{r['rank']:>4} {r['step']:>4} {r['start']:>5} {r['mean_auc']:6.3f} {r['mean_precision_20']:6.3f}  "
             + " ".join(f"{n}={r[n]:.6g}" for n in names))
     if rows:
-        first = next(r for r in rows if r["step"] == 0 and r["start"] == 0)
+        first = next(r for r in rows if r["step"] == (-1 if args.screen else 0) and r["start"] == 0)  # row 0: the preset
         say(f"\nbest: step {rows[0]['step']} of start {rows[0]['start']} ({rows[0]['mean_auc']:.3f} AUC; "
             f"the preset's values: {first['mean_auc']:.3f})")
     if res is not None:

@@ -26,6 +26,15 @@ iterate ``k`` (the same boxes as :func:`jaxsal.tracker.track`), so iterates
 are scored from it at no cost and written to the same store
 (``score_from_gradient``, on by default).
 
+With ``screen_top=S``, ``starts`` is a pool of ``K >= S`` candidate
+settings instead: each is first scored by the true AUC on the search's
+sequences (a forward sweep; iterates of step ``-1``, source ``"screen"``, each
+counted at its own cost in pool order, so a budget cut inside the screen
+sees exactly a random search's first draws), and the descent starts from the
+``S`` best of them. A local method in a landscape as rough as a particle
+filter's spends its steps better from the best of a few draws than from
+arbitrary ones (``experiments/results/tune.md``).
+
 After every step the search state (``u``, the optimiser state, the scores) is
 written atomically to ``checkpoint``; a rerun with the same settings resumes
 there (and may ask for more steps).
@@ -118,7 +127,8 @@ class Iterate:
       auc, precision_20, success_50: ``(S_seq,)`` OTB scores on the search's sequences.
       loss: the surrogate on step ``step``'s minibatch (NaN for the final iterate).
       cost: the search's :class:`Cost` when it was scored (its own scoring included).
-      source: ``"gradient"`` (scored from its step's forward pass) or ``"evaluate"``.
+      source: ``"gradient"`` (scored from its step's forward pass), ``"evaluate"``,
+        or ``"screen"`` (a pool candidate of ``screen_top``; ``step`` -1, ``start`` its pool row).
     """
 
     step: int
@@ -151,6 +161,7 @@ class SearchResult:
       stopped: ``None``, or why the search stopped early (a NaN gradient, named).
       cost: the :class:`Cost` of the whole search.
       stats: compile / run time (:class:`~jaxsal.sweep.SweepStats`).
+      screened: with ``screen_top``, the pool rows the descent started from (best first); else ``None``.
     """
 
     names: tuple[str, ...]
@@ -162,6 +173,7 @@ class SearchResult:
     stopped: str | None
     cost: Cost
     stats: SweepStats
+    screened: list[int] | None = None
 
     def best_values(self) -> dict[str, float]:
         """``{name: value}`` of the best iterate."""
@@ -409,6 +421,7 @@ def search(
     progress: Callable[[int], None] | None = None,
     on_step: Callable[[int, np.ndarray], None] | None = None,
     cache_bytes: int = 2 << 30,
+    screen_top: int | None = None,
 ) -> SearchResult:
     """Gradient search of ``names`` from ``S`` starts on ``sequences`` (see the module docstring).
 
@@ -419,7 +432,8 @@ def search(
       base: :class:`~jaxsal.params.TrackerParams` (scalars) for every field not tuned.
       names: the fields to tune (:func:`check_names`).
       sequences: :class:`jaxsal.datasets.Sequence` objects with ground truth (at least 2 frames).
-      starts: ``(S, n)`` starting values (columns in the order of ``names``), e.g. :func:`random_starts`.
+      starts: ``(S, n)`` starting values (columns in the order of ``names``), e.g. :func:`random_starts`;
+        with ``screen_top``, the ``(K, n)`` pool the starts are screened from.
       steps: optimiser updates (iterates ``0..steps``).
       learning_rate: of the default ``optax.adam``, in unconstrained units per step.
       optimizer: any optax transformation instead (it then takes part in
@@ -439,6 +453,8 @@ def search(
       progress: called with tracker frames done (gradient and scoring frames alike).
       on_step: called with ``(step, losses (S,))`` after each update.
       cache_bytes: frames kept in memory across steps (beyond it they are decoded again).
+      screen_top: score every row of ``starts`` first and descend from the ``screen_top`` best
+        (see the module docstring); ``None``: descend from every row.
 
     Returns:
       :class:`SearchResult`.
@@ -465,12 +481,14 @@ def search(
         raise TuneError(f"batch_sequences must be between 1 and {len(seqs)}, got {batch_sequences}")
     full = n_batch == len(seqs)
     mesh = config_mesh() if mesh is None else mesh
-    n_start = x0.shape[0]
+    if screen_top is not None and not 1 <= int(screen_top) <= x0.shape[0]:
+        raise TuneError(f"screen_top must be between 1 and the pool's {x0.shape[0]} rows, got {screen_top}")
+    n_start = x0.shape[0] if screen_top is None else int(screen_top)
     block = min(DEFAULT_BLOCK, n_start) if block is None else int(block)
     programs = Programs() if programs is None else programs
     stats = programs.stats
     opt = optax.adam(learning_rate) if optimizer is None else optimizer
-    u = jnp.asarray(encode(names, x0))
+    u = jnp.asarray(encode(names, x0[:n_start]))  # with screen_top: replaced by the screen's best
     opt_state = opt.init(u)
     key_data = np.asarray(jax.random.key_data(key))
     box_store = Store(store, writer=jax.process_index() == 0)
@@ -481,10 +499,11 @@ def search(
         "sequences": tags, "lr": float(learning_rate), "custom_optimizer": optimizer is not None, "batch": n_batch,
         "eval_every": int(eval_every), "score_from_gradient": bool(score_from_gradient), "seed": int(seed),
         "distance_weight": float(distance_weight), "key": key_data.tolist(),
+        **({} if screen_top is None else {"screen_top": n_start}),
     }, sort_keys=True, default=str).encode()).hexdigest()
     all_equal(tag.encode(), "the processes see different searches or datasets")
 
-    state = {"step": 0, "iterates": [], "losses": [], "cost": Cost(), "stopped": None}
+    state = {"step": 0, "iterates": [], "losses": [], "cost": Cost(), "stopped": None, "screened": None}
     ck = None if checkpoint is None else Path(checkpoint)
     if ck is not None and ck.is_file():
         try:
@@ -495,7 +514,8 @@ def search(
             u = jnp.asarray(np.asarray(doc["u"], np.float32))
             opt_state = _restore(opt_state, doc["opt_state"])
             state = {"step": int(doc["step"]), "iterates": [_iterate_from_json(d) for d in doc["iterates"]],
-                     "losses": [list(r) for r in doc["losses"]], "cost": Cost(**doc["cost"]), "stopped": doc["stopped"]}
+                     "losses": [list(r) for r in doc["losses"]], "cost": Cost(**doc["cost"]), "stopped": doc["stopped"],
+                     "screened": doc.get("screened")}
     if jax.process_count() > 1:  # process 0's checkpoint decides
         from jax.experimental import multihost_utils
 
@@ -510,6 +530,7 @@ def search(
             "tag": tag, "step": state["step"], "u": np.asarray(u).tolist(), "opt_state": _leaves(opt_state),
             "iterates": [_iterate_to_json(it) for it in state["iterates"]], "losses": state["losses"],
             "cost": dataclasses.asdict(state["cost"]), "stopped": state["stopped"], "names": names,
+            "screened": state["screened"],
         }))
 
     def values_of(uu) -> np.ndarray:
@@ -544,6 +565,25 @@ def search(
         if progress is not None:
             progress(n)
         return out.loss, out.boxes, out.grad
+
+    if screen_top is not None and state["screened"] is None:
+        # Score the pool (one forward sweep), each candidate counted at its own cost in pool order.
+        rows = [dict(zip(names, r.tolist())) for r in x0]
+        res = evaluate_params(key, config, stack_params(rows, base), seqs, mesh=mesh, block=block, store=store,
+                              load_frames=cache.get_frames, progress=progress)
+        per = sum(int(s.num_frames) - 1 for s in seqs)
+        for i, r in enumerate(rows):
+            state["cost"].forward_frames += per
+            v = {n: float(np.float32(x)) for n, x in r.items()}
+            state["iterates"].append(Iterate(-1, i, v, config_id(config, {**_row(base), **v}, key), res.auc[i],
+                                             res.precision_20[i], res.success_50[i], math.nan,
+                                             dataclasses.replace(state["cost"]), "screen"))
+        means = np.mean(res.auc, axis=1)
+        top = sorted(range(len(rows)), key=lambda i: (-means[i], i))[:n_start]
+        state["screened"] = [int(i) for i in top]
+        u = jnp.asarray(encode(names, x0[top]))
+        opt_state = opt.init(u)
+        save()
 
     while not state["stopped"]:
         step = state["step"]
@@ -594,7 +634,7 @@ def search(
     best = max(range(len(its)), key=lambda i: (its[i].mean_auc, -i)) if its else -1
     stats.run_seconds += time.perf_counter() - t_start
     return SearchResult(names, [s.name for s in seqs], its, np.asarray(state["losses"], np.float64).reshape(-1, n_start),
-                        best, state["step"], state["stopped"], state["cost"], stats)
+                        best, state["step"], state["stopped"], state["cost"], stats, state["screened"])
 
 
 def _non_finite(step: int, names, value: np.ndarray, grad: np.ndarray, sequence: str) -> str:
