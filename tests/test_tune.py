@@ -305,7 +305,7 @@ def test_screen_top_descends_from_the_best_of_a_pool_and_resumes(setup, tmp_path
     assert [it.cost.forward_frames for it in screen] == [(i + 1) * (T - 1) for i in range(N_STARTS + 3)]
     aucs = np.asarray([it.mean_auc for it in screen])
     top = sorted(range(len(aucs)), key=lambda i: (-aucs[i], i))[:N_STARTS]
-    assert res.screened == top and len(set(np.round(aucs, 6))) > 1  # the pool's scores differ: the order means something
+    assert res.screened == top and top != list(range(N_STARTS))  # the pool's order is not the descent's
     step0 = [it for it in res.iterates if it.step == 0]
     assert [it.start for it in step0] == list(range(N_STARTS))
     for it, row in zip(step0, top):  # the descent's starts are the screened rows (through u: to float32 round-off)

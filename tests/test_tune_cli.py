@@ -6,6 +6,10 @@ come from the persistent compilation cache that test_tune.py filled.
 """
 
 import json
+import os
+import socket
+import subprocess
+import sys
 
 import cv2
 import jax
@@ -101,7 +105,22 @@ def test_tune_screen_scores_the_pool_first(data, tmp_path, capsys):
     assert len(doc["starts"]) == 10 and doc["screen"] == 10
     ranked = sorted(range(10), key=lambda i: (-screen[i]["mean_auc"], i))
     assert doc["screened"] == ranked[:9]  # the pool's best 9, best first
-    assert doc["cost"] == {"gradient_frames": 0, "forward_frames": (10 + 9) * 2 * 5}  # the pool, then the 9 starts
+    # The pool's scoring is all: step 0's settings are the screened rows (to float32 round-off), not scored again.
+    assert doc["cost"] == {"gradient_frames": 0, "forward_frames": 10 * 2 * 5}
+    assert len(rows) == 10 and rows[0]["mean_auc"] == screen[ranked[0]]["mean_auc"]
+    # `--distributed` (one process here; the sweep's tests run two): nothing before jax.distributed.initialize may
+    # start the XLA backend (checking the names once did), and the tables are the plain run's.
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    argv = [sys.executable, "-m", "jaxsal.cli", "tune", str(data), *COMMON, "--screen", "10", "--steps", "0",
+            "--out", str(tmp_path / "dist"), "--distributed", "--coordinator", f"127.0.0.1:{port}", "--num-processes", "1",
+            "--process-id", "0"]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=300, check=False,
+                          env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "in 1 process(es)" in proc.stdout
+    assert (tmp_path / "dist" / "results.csv").read_text() == (out / "results.csv").read_text()
 
 
 @pytest.mark.parametrize(("params", "needles"), [

@@ -178,7 +178,7 @@ def cmd_tune(args) -> int:
             "chosen_params": [s.iterates[i].values if s.iterates else None for s, i in zip(res.searches, res.cv.chosen)],
             "final_params": final.best_values() if final.iterates else None,
             "fold_searches": [{"sequences": s.sequences, "steps_done": s.steps_done, "stopped": s.stopped,
-                               "best": s.iterates[s.best].values if s.iterates else None,
+                               "best": s.iterates[s.best].values if s.iterates else None, "screened": s.screened,
                                "best_train_auc": s.iterates[s.best].mean_auc if s.iterates else None} for s in res.searches],
         }
     if lead:

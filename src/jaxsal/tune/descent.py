@@ -31,7 +31,8 @@ settings instead: each is first scored by the true AUC on the search's
 sequences (a forward sweep; iterates of step ``-1``, source ``"screen"``, each
 counted at its own cost in pool order, so a budget cut inside the screen
 sees exactly a random search's first draws), and the descent starts from the
-``S`` best of them. A local method in a landscape as rough as a particle
+``S`` best of them (step 0 is those rows to float32 round-off, so it is not
+scored again; with the whole set as minibatch its gradient pass scores it). A local method in a landscape as rough as a particle
 filter's spends its steps better from the best of a few draws than from
 arbitrary ones (``experiments/results/tune.md``).
 
@@ -484,6 +485,7 @@ def search(
     if screen_top is not None and not 1 <= int(screen_top) <= x0.shape[0]:
         raise TuneError(f"screen_top must be between 1 and the pool's {x0.shape[0]} rows, got {screen_top}")
     n_start = x0.shape[0] if screen_top is None else int(screen_top)
+    user_block = block
     block = min(DEFAULT_BLOCK, n_start) if block is None else int(block)
     programs = Programs() if programs is None else programs
     stats = programs.stats
@@ -519,8 +521,8 @@ def search(
     if jax.process_count() > 1:  # process 0's checkpoint decides
         from jax.experimental import multihost_utils
 
-        step0 = int(multihost_utils.broadcast_one_to_all(np.int32(state["step"])))
-        if step0 != state["step"]:
+        mine = np.asarray([state["step"], state["screened"] is not None], np.int32)
+        if not np.array_equal(np.asarray(multihost_utils.broadcast_one_to_all(mine)), mine):
             raise ValueError("the processes resume from different checkpoints; give them one shared --out")
 
     def save():
@@ -569,7 +571,8 @@ def search(
     if screen_top is not None and state["screened"] is None:
         # Score the pool (one forward sweep), each candidate counted at its own cost in pool order.
         rows = [dict(zip(names, r.tolist())) for r in x0]
-        res = evaluate_params(key, config, stack_params(rows, base), seqs, mesh=mesh, block=block, store=store,
+        res = evaluate_params(key, config, stack_params(rows, base), seqs, mesh=mesh, store=store,
+                              block=min(DEFAULT_BLOCK, len(rows)) if user_block is None else int(user_block),
                               load_frames=cache.get_frames, progress=progress)
         per = sum(int(s.num_frames) - 1 for s in seqs)
         for i, r in enumerate(rows):
@@ -578,8 +581,12 @@ def search(
             state["iterates"].append(Iterate(-1, i, v, config_id(config, {**_row(base), **v}, key), res.auc[i],
                                              res.precision_20[i], res.success_50[i], math.nan,
                                              dataclasses.replace(state["cost"]), "screen"))
-        means = np.mean(res.auc, axis=1)
-        top = sorted(range(len(rows)), key=lambda i: (-means[i], i))[:n_start]
+        means = np.nan_to_num(np.mean(res.auc, axis=1), nan=-np.inf)
+        top = np.asarray(sorted(range(len(rows)), key=lambda i: (-means[i], i))[:n_start], np.int32)
+        if jax.process_count() > 1:  # one choice for every process (process 0's)
+            from jax.experimental import multihost_utils
+
+            top = np.asarray(multihost_utils.broadcast_one_to_all(top), np.int32)
         state["screened"] = [int(i) for i in top]
         u = jnp.asarray(encode(names, x0[top]))
         opt_state = opt.init(u)
@@ -588,8 +595,10 @@ def search(
     while not state["stopped"]:
         step = state["step"]
         scored = any(it.step == step for it in state["iterates"])
+        # Step 0's settings are the screen's best rows (to float32 round-off through u): not scored again.
+        seen = scored or (step == 0 and state["screened"] is not None)
         if step >= int(steps):
-            if not scored:
+            if not seen:
                 evaluate(step, u, None)
                 save()
             break
@@ -612,14 +621,14 @@ def search(
                         scores[s][j].append(ev[m])
                     _store_record(box_store, config, base, names, key, values_of(u)[s], seq, tags[si], ev)
         if state["stopped"]:
-            if not scored:
+            if not seen:
                 evaluate(step, u, None)
             save()
             break
         mean_loss = np.mean(np.stack(losses), axis=0)
         if free:
             record(step, values_of(u), [tuple(np.asarray(v, np.float64) for v in sc) for sc in scores], mean_loss, "gradient")
-        elif not scored and step % int(eval_every) == 0:
+        elif not seen and step % int(eval_every) == 0:
             evaluate(step, u, mean_loss)
         g = jnp.asarray(np.mean(np.stack(grads), axis=0))
         updates, opt_state = opt.update(g, opt_state, u)

@@ -358,14 +358,16 @@ def _structural_zeros(config: TrackerConfig, names: tuple[str, ...]) -> tuple[st
 
     hw = (48, 64)
     fwd = build(config, hw, names)
-    base = TrackerParams().as_arrays()
+    # NumPy scalars and abstract shapes only: this runs before `jax.distributed.initialize` in `jaxsal tune
+    # --distributed`, so it must not start the XLA backend (a jnp array or a concrete PRNG key would).
+    base = TrackerParams(*(np.float32(v) for v in TrackerParams()))
 
     def f(values, key_data, frames, gt, valid):
         params = base._replace(**dict(zip(names, values)))  # one input per name: no stack that would join their gradients
         prob = Problem(frames, gt, valid)
         return sequence_loss(fwd.boxes(key_data, params, fwd.features(base, frames), prob), gt, valid)
 
-    kd = jax.random.key_data(jax.random.key(0))
+    kd = jax.eval_shape(lambda: jax.random.key_data(jax.random.key(0)))
     args = (tuple(jax.ShapeDtypeStruct((), jnp.float32) for _ in names), jax.ShapeDtypeStruct(kd.shape, kd.dtype),
             jax.ShapeDtypeStruct((4, *hw, 3), jnp.uint8), jax.ShapeDtypeStruct((4, 4), jnp.float32),
             jax.ShapeDtypeStruct((4,), jnp.bool_))
