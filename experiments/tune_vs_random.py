@@ -54,7 +54,7 @@ HERE = Path(__file__).resolve().parent
 DATA = HERE.parent.parent / "shared" / "data" / "otb"
 TARGETS = ("Couple", "Crossing", "Girl", "Jogging-1", "MotorRolling", "vot2015_bag")  # the dev targets (examples/sweep.toml)
 NAMES = ("lam", "lam_ring", "sigma_pos", "sigma_scale", "sigma_aspect", "velocity", "update_rate")
-FRACTIONS = (0.125, 0.25, 0.5, 1.0)
+FRACTIONS = (0.125, 0.25, 1 / 3, 0.5, 1.0)  # 1/3: the bar (runs before 2026-12-21 19:00 have the other four)
 SCREEN_DRAWS = 4096  # with --screen: the one list of random draws both searches take theirs from (its first rows)
 
 
@@ -179,13 +179,14 @@ def render(doc: dict) -> str:
         "gradient CV AUC (per seed) | gradient mean |",
         "|---|---|---|---|---|---|---|",
     ]
-    for k, frac in enumerate(FRACTIONS):
+    for k in range(len(doc["runs"][0]["rows"])):  # the run's own fractions
         rows = [run["rows"][k] for run in doc["runs"]]
+        frac = rows[0]["fraction"]
         ra = [x["random_cv_auc"] for x in rows]
         ga = [x["gradient_cv_auc"] for x in rows]
         fmt = lambda v: "—" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3f}"  # noqa: E731
         lines.append(
-            f"| {frac:g} B | {' / '.join(str(x['random_configs_per_fold']) for x in rows)} | {', '.join(map(fmt, ra))} | "
+            f"| {'1/3' if abs(frac - 1 / 3) < 1e-9 else format(frac, 'g')} B | {' / '.join(str(x['random_configs_per_fold']) for x in rows)} | {', '.join(map(fmt, ra))} | "
             f"**{fmt(float(np.nanmean(ra)) if not all(map(math.isnan, ra)) else math.nan)}** | "
             f"{' / '.join(str(x['gradient_last_step_per_fold']) for x in rows)} | {', '.join(map(fmt, ga))} | "
             f"**{fmt(float(np.nanmean(ga)) if not all(map(math.isnan, ga)) else math.nan)}** |")
