@@ -123,6 +123,11 @@ _DEFAULTS = {"targets": list(TARGETS), "frames": 40, "mode": "color", "particles
              "screen": None}
 
 
+def _fraction(frac: float) -> str:
+    """A budget fraction as the tables print it: ``1/3``, else ``%g`` (0.125, 0.25, 0.5, 1)."""
+    return "1/3" if abs(frac - 1 / 3) < 1e-9 else format(frac, "g")
+
+
 def _flags(a: dict) -> str:
     """The command-line flags of a recorded run that differ from the defaults
     (``histogram_gradient`` against ``"none"``, the default of the runs before it existed)."""
@@ -186,7 +191,7 @@ def render(doc: dict) -> str:
         ga = [x["gradient_cv_auc"] for x in rows]
         fmt = lambda v: "—" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3f}"  # noqa: E731
         lines.append(
-            f"| {'1/3' if abs(frac - 1 / 3) < 1e-9 else format(frac, 'g')} B | {' / '.join(str(x['random_configs_per_fold']) for x in rows)} | {', '.join(map(fmt, ra))} | "
+            f"| {_fraction(frac)} B | {' / '.join(str(x['random_configs_per_fold']) for x in rows)} | {', '.join(map(fmt, ra))} | "
             f"**{fmt(float(np.nanmean(ra)) if not all(map(math.isnan, ra)) else math.nan)}** | "
             f"{' / '.join(str(x['gradient_last_step_per_fold']) for x in rows)} | {', '.join(map(fmt, ga))} | "
             f"**{fmt(float(np.nanmean(ga)) if not all(map(math.isnan, ga)) else math.nan)}** |")
@@ -306,8 +311,8 @@ def main() -> None:
         # With --screen K: the random search's own first K draws, the best --starts of them descended. The draws of
         # `configurations` are not prefixes of one another (each name draws all K values in turn), so with --screen
         # both searches take theirs from one list of SCREEN_DRAWS draws.
-        draws0 = (sweepfile.configurations(spec, SCREEN_DRAWS, seed)[: args.screen] if args.screen else
-                  sweepfile.configurations(spec, args.starts, seed))
+        shared = sweepfile.configurations(spec, SCREEN_DRAWS, seed) if args.screen else None
+        draws0 = shared[: args.screen] if args.screen else sweepfile.configurations(spec, args.starts, seed)
         starts = np.asarray([[d[n] for n in NAMES] for d in draws0])
         tag = f"{args.histogram_gradient}{f'-screen{args.screen}' if args.screen else ''}-seed{seed}"
         tcv = tune.cross_validate_search(key, config, base, NAMES, seqs, starts, k=args.folds, fold_seed=0, final=False,
@@ -317,8 +322,7 @@ def main() -> None:
         budget = [s.cost.total(r) for s in tcv.searches]  # per fold, forward frames
         # Random: enough draws for the largest fold budget.
         p_max = max(int(math.floor(b / f)) for b, f in zip(budget, f_train))
-        draws = (sweepfile.configurations(spec, SCREEN_DRAWS, seed)[:p_max] if args.screen else
-                 sweepfile.configurations(spec, p_max, seed))
+        draws = shared[:p_max] if args.screen else sweepfile.configurations(spec, p_max, seed)
         t1 = time.time()
         rnd = sweep.evaluate_params(key, config, stack_params([{n: d[n] for n in NAMES} for d in draws], base), seqs,
                                     store=work / "store", load_frames=load)

@@ -12,8 +12,9 @@ per-frame estimate is a differentiable function of the float parameters.
   :data:`~jaxsal.params.PARAM_RANGES` (log for half-lines, logit for intervals).
 * :mod:`~jaxsal.tune.descent`: :func:`search`, optax over ``S`` vmapped starts,
   minibatches of sequences, the best iterate by true OTB AUC, NaN handling,
-  resumable, optionally from the best ``screen_top`` of a scored pool of starts; :func:`value_and_grad`, its compiled gradient program on one
-  sequence for ``S`` starts at once; :mod:`~jaxsal.tune.cv`: :func:`cross_validate_search`, the
+  resumable, optionally from the best ``screen_top`` of a scored pool of starts;
+  :func:`value_and_grad`, its compiled gradient program on one sequence for
+  ``S`` starts at once; :mod:`~jaxsal.tune.cv`: :func:`cross_validate_search`, the
   sweep's sequence folds with one search per fold.
 
 A config's ``histogram_gradient`` (:class:`~jaxsal.config.TrackerConfig`)

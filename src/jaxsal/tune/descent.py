@@ -32,9 +32,10 @@ sequences (a forward sweep; iterates of step ``-1``, source ``"screen"``, each
 counted at its own cost in pool order, so a budget cut inside the screen
 sees exactly a random search's first draws), and the descent starts from the
 ``S`` best of them (step 0 is those rows to float32 round-off, so it is not
-scored again; with the whole set as minibatch its gradient pass scores it). A local method in a landscape as rough as a particle
-filter's spends its steps better from the best of a few draws than from
-arbitrary ones (``experiments/results/tune.md``).
+scored again; with the whole set as minibatch its gradient pass scores it).
+A local method in a landscape as rough as a particle filter's spends its
+steps better from the best of a few draws than from arbitrary ones
+(``experiments/results/tune.md``).
 
 After every step the search state (``u``, the optimiser state, the scores) is
 written atomically to ``checkpoint``; a rerun with the same settings resumes
