@@ -1,9 +1,11 @@
 """Where the compile of a new frame size goes (issue 15's "first result <= 5 s").
 
 ``jaxsal track`` on a frame size it has not seen compiles three programs
-(``jaxsal.tracker``'s private ``_init_program``, ``_chunk_features`` and
-``_chunk_scan``: frame 0's features and the models; a chunk's features; the
-particle step under ``lax.scan``). Each child process below starts fresh,
+(``jaxsal.tracker``'s private ``_first_features``, ``_init_state``,
+``_chunk_features`` and ``_chunk_scan``: frame 0's features; the models and the
+cloud; a chunk's features; the particle step under ``lax.scan``; since the
+canvases the second and fourth are compiled per canvas, not per frame size,
+which experiments/compile_new_size.py measures). Each child process below starts fresh,
 with JAX's persistent compilation cache off, on DragonBaby's 640x360 frames,
 ``full`` at N = 256 and the small-loop XLA flag the ``jaxsal`` command sets,
 and measures:
@@ -89,13 +91,16 @@ def _setup(n_frames: int = 34, config_overrides: dict | None = None, shapes: boo
     chunk = jnp.asarray(frames[1:1 + cfg.chunk])
     valid = jnp.ones(cfg.chunk, bool)
     out = dict(frames=frames, cfg=cfg, prm=prm, hw=hw, key=key, k0=k0, box=box, f0=f0, f1=f1, chunk=chunk, valid=valid)
-    out["args"] = {"init": lambda: (cfg, hw, None, k0, prm, f0, box, f1),
+    out["args"] = {"first": lambda: (cfg, hw, None, prm, f0, f1),
+                   "init": lambda feats0: (cfg, None, k0, prm, feats0, box),
                    "features": lambda state: (cfg, hw, None, prm, state, chunk),
-                   "scan": lambda state, feats: (cfg, hw, None, key, jnp.uint32(1), prm, state, feats, valid)}
+                   "scan": lambda state, feats: (cfg, None, key, jnp.uint32(1), prm, state, feats, valid)}
     if shapes:  # (tracing them here fills JAX's tracing cache: child_programs traces itself, to time it)
-        state, _ = jax.eval_shape(lambda: tracker._init_program(cfg, hw, None, k0, prm, f0, box, f1))
+        feats0 = jax.eval_shape(lambda: tracker._first_features(cfg, hw, None, prm, f0, f1))
+        state, _ = jax.eval_shape(lambda f: tracker._init_state(cfg, None, k0, prm, f, box), feats0)
         feats = jax.eval_shape(lambda s: tracker._chunk_features(cfg, hw, None, prm, s, chunk), state)
-        out["jobs"] = [("init", tracker._init_program, out["args"]["init"]()),
+        out["jobs"] = [("first", tracker._first_features, out["args"]["first"]()),
+                       ("init", tracker._init_state, out["args"]["init"](feats0)),
                        ("features", tracker._chunk_features, out["args"]["features"](state)),
                        ("scan", tracker._chunk_scan, out["args"]["scan"](state, feats))]
     return out
@@ -139,12 +144,14 @@ def child_programs() -> dict:
     out = {"import_s": import_s, "programs": {}}
     wall = cpu = 0.0
     shapes: list = []  # each program's output shapes feed the next one's arguments
-    for name, fn in (("init", tracker._init_program), ("features", tracker._chunk_features), ("scan", tracker._chunk_scan)):
+    for name, fn in (("first", tracker._first_features), ("init", tracker._init_state),
+                     ("features", tracker._chunk_features), ("scan", tracker._chunk_scan)):
         args = s["args"][name](*shapes)
         t = time.perf_counter()
         traced = fn.trace(*args)
         t1 = time.perf_counter()
-        shapes = [traced.out_info[0]] if name == "init" else shapes + [traced.out_info]
+        shapes = ([traced.out_info] if name == "first" else [traced.out_info[0]] if name == "init"
+                  else shapes + [traced.out_info])
         lowered = traced.lower()
         t2 = time.perf_counter()
         with tempfile.TemporaryDirectory() as td:
@@ -188,7 +195,7 @@ def child_variants() -> dict:
         s = _setup(config_overrides=over)
         row = {}
         for name, fn, args in s["jobs"]:
-            if name == "features":
+            if name in ("first", "features"):
                 continue
             lowered = fn.lower(*args)
             t = time.perf_counter()
@@ -204,12 +211,12 @@ def child_flag() -> dict:
     import numpy as np
 
     s = _setup(n_frames=1 + 3 * 32)
-    (_, init, ia), (_, feat, fa), (_, scan, sa) = s["jobs"]
-    ci, cf = init.lower(*ia).compile(), feat.lower(*fa).compile()
+    (_, first, fia), (_, init, ia), (_, feat, fa), (_, scan, sa) = s["jobs"]
+    c0, ci, cf = first.lower(*fia).compile(), init.lower(*ia).compile(), feat.lower(*fa).compile()
     t = time.perf_counter()
     cs = scan.lower(*sa).compile()
     compile_s = time.perf_counter() - t
-    state, _ = ci(*ia[3:])
+    state, _ = ci(ia[2], ia[3], c0(*fia[3:]), ia[5])
     times, boxes = [], []
     for r in range(3):
         st = state
@@ -246,7 +253,7 @@ def write_md(res: dict, path: Path) -> None:
       f"`{SMALL_LOOPS}` (as the `jaxsal` command sets it) unless a row says otherwise. DragonBaby 640x360, `full`, "
       "N = 256, chunk 32.\n")
     p = res["programs"]
-    a(f"## The three programs of `jaxsal track` (import of jaxsal and JAX: {p['import_s']:.2f} s)\n")
+    a(f"## The programs of `jaxsal track` (import of jaxsal and JAX: {p['import_s']:.2f} s)\n")
     a("| program | trace s | lower s | XLA compile s | StableHLO lines | HLO passes s | thunk emission s | kernels s "
       "| LLVM codegen s (all threads) | fusions |")
     a("|---|---|---|---|---|---|---|---|---|---|")
@@ -257,13 +264,13 @@ def write_md(res: dict, path: Path) -> None:
         a(f"| {name} | {r['trace_s']:.2f} | {r['lower_s']:.2f} | {r['compile_s']:.2f} | {r['stablehlo_lines']} | "
           f"{r['hlo_passes_ms'] / 1e3:.2f} | {r['emit_thunks_ms'] / 1e3:.2f} | {r['consume_kernels_ms'] / 1e3:.2f} | "
           f"{r['llvm_codegen_ms'] / 1e3:.2f} | {r['fusions']} |")
-    a(f"| all three | {tot['trace_s']:.2f} | {tot['lower_s']:.2f} | {tot['compile_s']:.2f} | | | | | | |\n")
+    a(f"| all | {tot['trace_s']:.2f} | {tot['lower_s']:.2f} | {tot['compile_s']:.2f} | | | | | | |\n")
     a(f"The XLA compiles took {p['compile_wall_s']:.2f} s of wall time and {p['compile_cpu_s']:.2f} s of CPU "
       f"({p['compile_cpu_s'] / p['compile_wall_s']:.2f} cores busy on average): XLA:CPU already compiles one "
       "program's fusions in parallel on its codegen threads.\n")
     t = res["threads"]
     serial = tot["compile_s"] + tot["lower_s"]
-    a(f"Started together in three threads, lowering and compiling the three took **{t['total_s']:.2f} s** "
+    a(f"Started together in threads, lowering and compiling them took **{t['total_s']:.2f} s** "
       f"({t['cpu_s']:.2f} s CPU) against {serial:.2f} s one after another in the run above (lowering included): "
       f"{serial / t['total_s']:.2f}x.\n")
     a("## Which part costs compile (init and scan; same process per row group, so later rows reuse JAX's tracing caches)\n")
@@ -287,11 +294,11 @@ def write_md(res: dict, path: Path) -> None:
     v = res["variants"]
     full_v = v["full"]["init_compile_s"] + v["full"]["scan_compile_s"]
     fused_v = v["fused (all four off)"]["init_compile_s"] + v["fused (all four off)"]["scan_compile_s"]
-    a(f"In this run the init and scan programs were {100 * big / tot['compile_s']:.0f} % of the XLA compile time, and "
+    a(f"In this run the init and scan programs (compiled per canvas) were {100 * big / tot['compile_s']:.0f} % of the XLA compile time, and "
       f"the scan's own compile went to thunk emission and LLVM code generation of its {pr['scan']['fusions']} fusions "
       f"more than to HLO passes ({pr['scan']['hlo_passes_ms'] / 1e3:.2f} s). Without the four parts `full` adds to "
       f"`fused`, init and scan compiled in {fused_v:.1f} s against {full_v:.1f} s: compile time follows the size of "
-      "the step (single measurements; the vm's speed moves each by ~20 %). Compiling the three programs at once in "
+      "the step (single measurements; the vm's speed moves each by ~20 %). Compiling the programs at once in "
       f"threads gave {serial / t['total_s']:.2f}x: the cores are already busy.")
     for flag, r in res["flags"].items():
         if flag:

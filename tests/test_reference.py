@@ -122,6 +122,12 @@ def frame(feats, t):
     return jax.tree_util.tree_map(lambda a: a[t], feats)
 
 
+def ref_frame(cfg, feats, t):
+    """Frame ``t``'s features for the reference: the kernel's maps cut from their canvases (the kernel
+    itself steps on the canvases, so every comparison also checks that it reads only their corners)."""
+    return tonp(kernel.crop(cfg, HW, frame(feats, t)))
+
+
 @functools.cache
 def run(name):
     """JAX init + T steps (each from the JAX state) and the reference on the same inputs."""
@@ -136,12 +142,12 @@ def run(name):
     state = init(key, prm_a, frame(feats, 0), jnp.asarray(boxes[0], jnp.float32))
     ref = R.Reference(cfg, prm, HW)
     out = {"cfg": cfg, "prm": prm, "feats": feats, "key": key, "states": [state], "infos": [], "refs": [], "ref": ref,
-           "ref_init": ref.init(tonp(frame(feats, 0)), boxes[0], R.init_draws(key, cfg.n_particles)), "draws": []}
+           "ref_init": ref.init(ref_frame(cfg, feats, 0), boxes[0], R.init_draws(key, cfg.n_particles)), "draws": []}
     for t in range(1, T + 1):
         kt = jax.random.fold_in(key, t)
         draws = R.step_draws(kt, cfg.n_particles)
         new, info = step(kt, prm_a, state, frame(feats, t))
-        out["refs"].append(ref.step(tonp(state), tonp(frame(feats, t)), draws))
+        out["refs"].append(ref.step(tonp(state), ref_frame(cfg, feats, t), draws))
         out["draws"].append(draws)
         out["infos"].append(tonp(info))
         out["states"].append(new)
@@ -191,7 +197,7 @@ def test_frame_features(name):
     r = run(name)
     cfg, prm = r["cfg"], r["prm"]
     frames, _ = clip()
-    got = tonp(r["feats"])
+    got = tonp(kernel.crop(cfg, HW, r["feats"]))
     prev = R.frame_intensity(frames[1], cfg.long_side)
     for t in range(len(frames)):
         want = R.frame_features(cfg, prm, frames[t], prev)
@@ -249,7 +255,9 @@ def test_box_features_of_random_boxes(name):
     maps = appearance.frame_maps(cfg, prm.as_arrays(), frame(r["feats"], 1), HW)
     boxes = random_boxes(np.random.default_rng(0), 200, *HW)
     got = tonp(jax.jit(appearance.box_features, static_argnums=0)(cfg, maps, jnp.asarray(boxes)))
-    rmaps = R.Maps(*(None if a is None else np.asarray(a) for a in maps[:6]))
+    (hc, wc), (hs, ws) = kernel.map_shapes(cfg, HW)
+    sizes = [(hc, wc), (hs, ws), (hs, ws), (hc, wc), (hc, wc), (hc, wc)]  # the maps' true sizes on their canvases
+    rmaps = R.Maps(*(None if a is None else np.asarray(a)[:m, :n] for a, (m, n) in zip(maps[:6], sizes, strict=True)))
     want = ref.box_features(rmaps, boxes)
     assert not want.color[5].any() and not got.color[5].any()
     fields = ["color", "saliency", "cells", "ring", "gradient"]
@@ -268,7 +276,7 @@ def test_box_features_of_random_boxes(name):
                 n_flips += 1
     assert n_flips <= 2
     # the kernel's fused saliency map and its bins, from the same components
-    close(np.asarray(maps.saliency), ref.maps(tonp(frame(r["feats"], 1))).saliency, "pixel")
+    close(np.asarray(maps.saliency)[:hs, :ws], ref.maps(ref_frame(cfg, r["feats"], 1)).saliency, "pixel")
 
 
 # =========================================================================== 3. correlation template
@@ -370,7 +378,9 @@ def compare_step(state, new, info, r: R.StepResult, cfg) -> dict:
     if not flips.get("updated") and not flips.get("lost"):
         compare_models(new.models, r.state.models, loose=loose, what="updated")
     close(new.box, r.state.box, "box", loose=bool(flips.get("samples")), err_msg="state.box")
-    np.testing.assert_array_equal(new.prev_intensity, r.state.prev_intensity)
+    hs, ws = np.shape(r.state.prev_intensity)  # the kernel carries it on its canvas
+    np.testing.assert_array_equal(np.asarray(new.prev_intensity)[:hs, :ws], r.state.prev_intensity)
+    assert not np.asarray(new.prev_intensity)[hs:].any() and not np.asarray(new.prev_intensity)[:, ws:].any()
     assert int(new.t) == int(r.state.t)
     resampled = bool(np.float32(info.ess) < np.float32(r.extra["resample_below"]))  # the kernel's own decision
     if resampled != r.extra["resampled"]:
@@ -443,7 +453,7 @@ def test_a_wrong_parameter_fails(param):
     ref = R.Reference(r["cfg"], prm, HW)
     failed = 0
     for t in range(T):
-        wrong = ref.step(tonp(r["states"][t]), tonp(frame(r["feats"], t + 1)), r["draws"][t])
+        wrong = ref.step(tonp(r["states"][t]), ref_frame(r["cfg"], r["feats"], t + 1), r["draws"][t])
         try:
             compare_step(tonp(r["states"][t]), tonp(r["states"][t + 1]), r["infos"][t], wrong, r["cfg"])
         except AssertionError:

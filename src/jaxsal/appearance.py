@@ -71,6 +71,7 @@ __all__ = [
     "Scores",
     "color_factor",
     "frame_maps",
+    "map_geometry",
     "box_features",
     "initial_models",
     "initial_template",
@@ -94,8 +95,10 @@ CONTRAST_FLOOR = 1e-3
 class Maps(NamedTuple):
     """One frame's maps: colour bins ``(Hc, Wc)``, saliency bins and the fused map ``(h, w)``,
     gradient orientation bins and magnitudes ``(Hc, Wc)`` (``None`` without the shape cue),
-    the intensity ``(Hc, Wc)`` for the correlation template (``None`` without it),
-    and the downsampling factors of the colour and saliency maps."""
+    the intensity ``(Hc, Wc)`` for the correlation template (``None`` without it), each in the
+    top-left corner of its canvas (:class:`jaxsal.state.Features`); the downsampling factors of the
+    colour and saliency maps (``int32``), their reciprocals (``float32``: a frame pixel ``x`` sits at
+    ``x * scale`` in the map) and the maps' valid sizes ``(2,)`` ``int32``. All may be traced."""
 
     color_bins: jax.Array
     saliency_bins: jax.Array
@@ -103,8 +106,12 @@ class Maps(NamedTuple):
     orientation: jax.Array | None
     magnitude: jax.Array | None
     gray: jax.Array | None
-    color_factor: int
-    saliency_factor: int
+    color_factor: jax.Array
+    saliency_factor: jax.Array
+    color_scale: jax.Array
+    saliency_scale: jax.Array
+    color_hw: jax.Array
+    saliency_hw: jax.Array
 
 
 class BoxFeatures(NamedTuple):
@@ -145,9 +152,34 @@ def color_factor(config: TrackerConfig, height: int, width: int) -> int:
     return working_factor(height, width, config.color_long_side)
 
 
-def frame_maps(config: TrackerConfig, params: TrackerParams, feats: Features, frame_hw) -> Maps:
-    """Fuse the saliency components with the params' weights (eq. 9) and bin them, once per frame."""
+def _ceil_div(a, b):
+    return -(-a // b)
+
+
+def map_geometry(config: TrackerConfig, frame_hw) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """``(color_hw, color_factor, saliency_hw, saliency_factor)`` of ``(H, W)`` frames (``int32``,
+    traceable): :func:`color_factor` and :func:`jaxsal.saliency.working_factor` / ``working_shape``
+    in integer arithmetic, so that the frame size may be data rather than shape."""
+    hw = jnp.asarray(frame_hw, jnp.int32)
+    long = jnp.max(hw)
+    ks = jnp.maximum(1, _ceil_div(long, config.long_side))
+    kc = jnp.int32(1) if config.color_long_side <= 0 else jnp.maximum(1, _ceil_div(long, config.color_long_side))
+    return _ceil_div(hw, kc), kc, _ceil_div(hw, ks), ks
+
+
+def frame_maps(config: TrackerConfig, params: TrackerParams, feats: Features, frame_hw=None) -> Maps:
+    """Fuse the saliency components with the params' weights (eq. 9) and bin them, once per frame.
+
+    The frame's size is ``feats.frame_hw`` (traced) or, for features without it (maps of exactly the
+    frame's size), ``frame_hw``."""
+    hw = feats.frame_hw if feats.frame_hw is not None else frame_hw
+    if hw is None:
+        raise ValueError("the features carry no frame_hw: pass the frame's (H, W)")
     fused = fuse(feats.saliency, jnp.stack([params.w_color, params.w_intensity, params.w_motion]))
+    color_hw, kc, saliency_hw, ks = map_geometry(config, hw)
+    # The reciprocals, written out: XLA turns a division by a constant into a multiply by its reciprocal
+    # (so this is what ``box / k`` computed when ``k`` was static), never a division by a traced value.
+    one = jnp.float32(1.0)
     return Maps(
         feats.bins,
         saliency_bin_indices(fused, config.saliency_bins),
@@ -155,8 +187,12 @@ def frame_maps(config: TrackerConfig, params: TrackerParams, feats: Features, fr
         feats.orientation,
         feats.magnitude,
         feats.gray,
-        color_factor(config, *frame_hw),
-        working_factor(frame_hw[0], frame_hw[1], config.long_side),
+        kc,
+        ks,
+        one / kc.astype(jnp.float32),
+        one / ks.astype(jnp.float32),
+        color_hw,
+        saliency_hw,
     )
 
 
@@ -166,19 +202,22 @@ def _normalise_rows(sums: jax.Array) -> jax.Array:
 
 
 def _one_box(config: TrackerConfig, maps: Maps, box: jax.Array) -> BoxFeatures:
-    cb = box / maps.color_factor
+    cb = box * maps.color_scale
     d = config.histogram_gradient
-    sums = box_cell_sums(maps.color_bins, cb, n_bins=config.n_color, grid=config.grid, cells=config.color_cells, gradient=d)
+    chw = maps.color_hw
+    sums = box_cell_sums(maps.color_bins, cb, n_bins=config.n_color, grid=config.grid, cells=config.color_cells, gradient=d,
+                         valid_hw=chw)
     color = _normalise_rows(jnp.sum(sums, axis=0))
     cells = _normalise_rows(sums) if config.color_cells > 1 else None
-    sal = box_histogram(maps.saliency_bins, box / maps.saliency_factor, n_bins=config.saliency_bins,
-                        grid=config.saliency_grid, gradient=d)
-    ring = (box_histogram(maps.color_bins, cb, n_bins=config.n_color, grid=config.grid, ring=config.ring, gradient=d)
+    sal = box_histogram(maps.saliency_bins, box * maps.saliency_scale, n_bins=config.saliency_bins,
+                        grid=config.saliency_grid, gradient=d, valid_hw=maps.saliency_hw)
+    ring = (box_histogram(maps.color_bins, cb, n_bins=config.n_color, grid=config.grid, ring=config.ring, gradient=d,
+                          valid_hw=chw)
             if config.ring else None)
     grad = None
     if config.gradient_bins:
         grad = box_gradient_histogram(maps.orientation, maps.magnitude, cb, n_orientations=config.gradient_bins,
-                                      grid=config.gradient_grid, cells=config.gradient_cells, gradient=d)
+                                      grid=config.gradient_grid, cells=config.gradient_cells, gradient=d, valid_hw=chw)
     return BoxFeatures(color, cells, sal, ring, grad)
 
 
@@ -189,8 +228,8 @@ def box_features(config: TrackerConfig, maps: Maps, boxes: jax.Array) -> BoxFeat
 
 def _surroundings(config: TrackerConfig, maps: Maps, box: jax.Array) -> jax.Array:
     """Colour histogram of the region between ``box`` and ``surround x box`` (the background model's sample)."""
-    return box_histogram(maps.color_bins, box / maps.color_factor, n_bins=config.n_color, grid=config.grid, ring=config.surround,
-                         gradient=config.histogram_gradient)
+    return box_histogram(maps.color_bins, box * maps.color_scale, n_bins=config.n_color, grid=config.grid, ring=config.surround,
+                         gradient=config.histogram_gradient, valid_hw=maps.color_hw)
 
 
 def initial_models(config: TrackerConfig, maps: Maps, box: jax.Array) -> Models:
@@ -201,13 +240,15 @@ def initial_models(config: TrackerConfig, maps: Maps, box: jax.Array) -> Models:
 
 
 def _learn_template(config: TrackerConfig, params: TrackerParams, maps: Maps, template, box, learn):
-    return correlation.learn(template, maps.gray, box / maps.color_factor, rate=params.cf_rate, padding=config.cf_padding,
-                             sigma=params.cf_sigma, n_orientations=config.cf_orientations, learn=learn)
+    return correlation.learn(template, maps.gray, box * maps.color_scale, rate=params.cf_rate, padding=config.cf_padding,
+                             sigma=params.cf_sigma, n_orientations=config.cf_orientations, learn=learn,
+                             valid_hw=maps.color_hw)
 
 
 def _learn_scales(config: TrackerConfig, params: TrackerParams, maps: Maps, model, box, learn):
-    return scale_filter.learn(model, maps.gray, box / maps.color_factor, step=config.dsst_step, rate=params.dsst_rate,
-                              sigma=params.dsst_sigma, n_orientations=config.cf_orientations, learn=learn)
+    return scale_filter.learn(model, maps.gray, box * maps.color_scale, step=config.dsst_step, rate=params.dsst_rate,
+                              sigma=params.dsst_sigma, n_orientations=config.cf_orientations, learn=learn,
+                              valid_hw=maps.color_hw)
 
 
 def initial_template(config: TrackerConfig, params: TrackerParams, maps: Maps, models: Models, box: jax.Array) -> Models:
@@ -225,8 +266,8 @@ def dsst_scale(config: TrackerConfig, params: TrackerParams, maps: Maps, models:
     """The scale filter's best size factor for ``box`` (``()``; 1 without a filter)."""
     if models.scales is None:
         return jnp.float32(1.0)
-    return scale_filter.best_scale(models.scales, maps.gray, box / maps.color_factor, step=config.dsst_step,
-                                   reg=params.cf_reg, n_orientations=config.cf_orientations)
+    return scale_filter.best_scale(models.scales, maps.gray, box * maps.color_scale, step=config.dsst_step,
+                                   reg=params.cf_reg, n_orientations=config.cf_orientations, valid_hw=maps.color_hw)
 
 
 def _blend(old, new, rate):
@@ -278,9 +319,9 @@ def correlation_response(config: TrackerConfig, params: TrackerParams, maps: Map
     that window's box in colour-map pixels; ``None`` without a template. Once per frame."""
     if models.template is None:
         return None
-    cb = box / maps.color_factor
+    cb = box * maps.color_scale
     r = correlation.response(models.template, maps.gray, cb, padding=config.cf_padding, reg=params.cf_reg,
-                             n_orientations=config.cf_orientations)
+                             n_orientations=config.cf_orientations, valid_hw=maps.color_hw)
     return r, cb
 
 
@@ -354,9 +395,9 @@ def scale_search(config: TrackerConfig, params: TrackerParams, maps: Maps, box: 
     ll = sc.loglik
     if models.template is not None:
         def at(b):
-            cb = b / maps.color_factor
+            cb = b * maps.color_scale
             r = correlation.response(models.template, maps.gray, cb, padding=config.cf_padding, reg=params.cf_reg,
-                                     n_orientations=config.cf_orientations)
+                                     n_orientations=config.cf_orientations, valid_hw=maps.color_hw)
             return correlation.read_response(r, cb, cb[None, :2], config.cf_padding)[0]
 
         ll = ll + params.lam_cf * jax.vmap(at)(boxes)
@@ -414,7 +455,7 @@ def score_boxes(
     r = zeros
     if cf is not None:
         resp, window = cf
-        r = correlation.read_response(resp, window, boxes[:, :2] / maps.color_factor, config.cf_padding)
+        r = correlation.read_response(resp, window, boxes[:, :2] * maps.color_scale, config.cf_padding)
         loglik = loglik + params.lam_cf * r
     f = zeros
     if svm_state is not None:

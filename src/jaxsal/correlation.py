@@ -78,9 +78,10 @@ def window_grid(box: jax.Array, size: int, padding: float) -> tuple[jax.Array, j
     return cx + padding * w * t, cy + padding * h * t
 
 
-def _bilinear(img: jax.Array, xs: jax.Array, ys: jax.Array) -> jax.Array:
-    """``img`` sampled at the grid ``ys x xs`` (pixel centres at ``i + 1/2``), edges replicated."""
-    height, width = img.shape
+def _bilinear(img: jax.Array, xs: jax.Array, ys: jax.Array, valid_hw=None) -> jax.Array:
+    """``img`` sampled at the grid ``ys x xs`` (pixel centres at ``i + 1/2``), the edges of its valid
+    region (``valid_hw``, possibly traced; else the whole image) replicated."""
+    height, width = img.shape if valid_hw is None else (valid_hw[0], valid_hw[1])
     x = jnp.clip(xs - 0.5, 0.0, width - 1.0)
     y = jnp.clip(ys - 0.5, 0.0, height - 1.0)
     x0 = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, width - 1)
@@ -101,11 +102,14 @@ def _box3(x: jax.Array) -> jax.Array:
 
 
 def patch_channels(intensity: ArrayLike, box: jax.Array, *, size: int, padding: float, n_orientations: int,
-                   window: bool = True) -> jax.Array:
+                   window: bool = True, valid_hw: ArrayLike | None = None) -> jax.Array:
     """The window's ``(C, S, S)`` channels (intensity, soft gradient orientations), times a cosine
-    window (``window=False``: not; the scale filter keeps the box's edges, where its size shows)."""
+    window (``window=False``: not; the scale filter keeps the box's edges, where its size shows).
+    ``valid_hw``: the ``(height, width)`` of ``intensity``'s valid top-left region (a map on a
+    canvas, :class:`jaxsal.state.Features`; may be traced), whose edges are replicated beyond it."""
     xs, ys = window_grid(box, size, padding)
-    g = _bilinear(jnp.asarray(intensity, jnp.float32), xs, ys)
+    vhw = None if valid_hw is None else jnp.asarray(valid_hw, jnp.int32)
+    g = _bilinear(jnp.asarray(intensity, jnp.float32), xs, ys, vhw)
     p = jnp.pad(g, 1, mode="edge")
     gx = 0.5 * (p[1:-1, 2:] - p[1:-1, :-2])
     gy = 0.5 * (p[2:, 1:-1] - p[:-2, 1:-1])
@@ -152,7 +156,7 @@ def ridge(den: jax.Array, reg: ArrayLike) -> jax.Array:
 
 
 def learn(model: Template, intensity: ArrayLike, box: jax.Array, *, rate: ArrayLike, padding: float,
-          sigma: ArrayLike, n_orientations: int, learn: ArrayLike = True) -> Template:
+          sigma: ArrayLike, n_orientations: int, learn: ArrayLike = True, valid_hw: ArrayLike | None = None) -> Template:
     """Blend the template towards the window at ``box`` (rate 1 on the first learned frame).
 
     Args:
@@ -161,20 +165,24 @@ def learn(model: Template, intensity: ArrayLike, box: jax.Array, *, rate: ArrayL
       box: ``(4,)`` ``(cx, cy, w, h)`` of the target in ``intensity``'s pixels.
       rate: running-average rate. sigma: label width (window pixels).
       learn: whether to learn at all this frame (else the model is returned unchanged).
+      valid_hw: ``intensity``'s valid region (:func:`patch_channels`).
     """
     size = model.den.shape[0]
-    x = jnp.fft.rfft2(patch_channels(intensity, box, size=size, padding=padding, n_orientations=n_orientations))
+    x = jnp.fft.rfft2(patch_channels(intensity, box, size=size, padding=padding, n_orientations=n_orientations,
+                                     valid_hw=valid_hw))
     num = _label(size, sigma)[None] * jnp.conj(x)
     den = jnp.sum(jnp.real(x * jnp.conj(x)), axis=0)
     return blend(model, num, den, rate, learn)
 
 
 def response(model: Template, intensity: ArrayLike, box: jax.Array, *, padding: float, reg: ArrayLike,
-             n_orientations: int) -> jax.Array:
+             n_orientations: int, valid_hw: ArrayLike | None = None) -> jax.Array:
     """The ``(S, S)`` response over the window centred on ``box``; entry ``[i, j]`` is the
-    score of displacing the target by ``(j, i)`` window pixels (circularly: ``S - 1`` is ``-1``)."""
+    score of displacing the target by ``(j, i)`` window pixels (circularly: ``S - 1`` is ``-1``).
+    ``valid_hw``: ``intensity``'s valid region (:func:`patch_channels`)."""
     size = model.den.shape[0]
-    z = jnp.fft.rfft2(patch_channels(intensity, box, size=size, padding=padding, n_orientations=n_orientations))
+    z = jnp.fft.rfft2(patch_channels(intensity, box, size=size, padding=padding, n_orientations=n_orientations,
+                                     valid_hw=valid_hw))
     # ridge regression: sum_c A_c Z_c / (B + lambda)
     r = jnp.fft.irfft2(jnp.sum(model.num * z, axis=0) / (model.den + ridge(model.den, reg)), s=(size, size))
     return jnp.where(model.learned, r, 0.0).astype(jnp.float32)

@@ -155,12 +155,22 @@ def saliency_bin_indices(saliency_map: ArrayLike, n_bins: int = 16) -> jax.Array
     return jnp.clip(jnp.floor(s * n_bins).astype(jnp.int32), 0, n_bins - 1)
 
 
-def _sample_indices(box: jax.Array, offsets: jax.Array, height: int, width: int):
+def _valid(bin_map, valid_hw):
+    """``(height, width, stride)``: the map's valid region (``valid_hw``, possibly traced, else its
+    whole shape) and its row stride (the map's static width)."""
+    stride = bin_map.shape[1]
+    if valid_hw is None:
+        return bin_map.shape[0], stride, stride
+    hw = jnp.asarray(valid_hw, jnp.int32)
+    return hw[0], hw[1], stride
+
+
+def _sample_indices(box: jax.Array, offsets: jax.Array, height, width, stride: int | None = None):
     cx, cy, w, h = box[0], box[1], box[2], box[3]
     xs = jnp.floor(cx + w * offsets[:, 0]).astype(jnp.int32)
     ys = jnp.floor(cy + h * offsets[:, 1]).astype(jnp.int32)
     inside = (xs >= 0) & (xs < width) & (ys >= 0) & (ys < height)
-    flat = jnp.clip(ys, 0, height - 1) * width + jnp.clip(xs, 0, width - 1)
+    flat = jnp.clip(ys, 0, height - 1) * (width if stride is None else stride) + jnp.clip(xs, 0, width - 1)
     return flat, inside
 
 
@@ -173,15 +183,15 @@ def _check_gradient(gradient: str) -> str:
     return gradient
 
 
-def _hard_reads(offsets, seg, bin_map, box):
-    """Each sample's pixel (flat index), whether it lies in the map, and its segment ``seg + bin``."""
-    height, width = bin_map.shape
-    flat, inside = _sample_indices(box, jnp.asarray(offsets), height, width)
+def _hard_reads(offsets, seg, bin_map, box, valid_hw=None):
+    """Each sample's pixel (flat index), whether it lies in the map's valid region, and its segment ``seg + bin``."""
+    height, width, stride = _valid(bin_map, valid_hw)
+    flat, inside = _sample_indices(box, jnp.asarray(offsets), height, width, stride)
     idx = bin_map.reshape(-1)[flat].astype(jnp.int32)
     return flat, inside, idx if seg is None else jnp.asarray(seg) + idx
 
 
-def _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box):
+def _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box, valid_hw=None):
     """The per-segment sums of the samples' weights, each sample read at the pixel that contains it.
 
     A sample outside the map adds its weight to one more segment, ``n_seg``, which is dropped,
@@ -189,7 +199,7 @@ def _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box):
     the scatter's updates are the samples' constant weight table rather than one masked per box,
     which XLA:CPU computed in a fusion of its own that re-derived every sample's position
     (the scan at N = 256: ``fused`` 1.27x, ``color`` 1.49x faster a frame; experiments/results/ab_histogram.md)."""
-    flat, inside, idx = _hard_reads(offsets, seg, bin_map, box)
+    flat, inside, idx = _hard_reads(offsets, seg, bin_map, box, valid_hw)
     w = jnp.asarray(weights, jnp.float32)
     if weight_map is not None:
         w = w * jnp.asarray(weight_map, jnp.float32).reshape(-1)[flat]
@@ -197,13 +207,13 @@ def _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box):
     return jax.ops.segment_sum(w, idx, num_segments=n_seg + 1, indices_are_sorted=False)[:n_seg]
 
 
-def _bilinear_box_cotangent(offsets, weights, seg, bin_map, weight_map, box, ct):
+def _bilinear_box_cotangent(offsets, weights, seg, bin_map, weight_map, box, valid_hw, ct):
     """The cotangent of ``box`` given the sums' cotangent ``ct``, for sums whose every sample is read
     by bilinear interpolation between the four pixel centres around it (each neighbour's bin one-hot,
     times its ``weight_map`` value; a neighbour outside the map counts 0): per sample,
     ``ct . d(sums)/dx`` is ``k (1 - fy) (ct[b10] - ct[b00]) + k fy (ct[b11] - ct[b01])`` (and alike
     in ``y``), then the chain rule through ``x = cx + w u``, ``y = cy + h v``."""
-    height, width = bin_map.shape
+    height, width, stride = _valid(bin_map, valid_hw)
     u, v = jnp.asarray(offsets[:, 0]), jnp.asarray(offsets[:, 1])
     qx = box[0] + box[2] * u - 0.5  # pixel centres at integer + 0.5
     qy = box[1] + box[3] * v - 0.5
@@ -212,7 +222,7 @@ def _bilinear_box_cotangent(offsets, weights, seg, bin_map, weight_map, box, ct)
     xs = x0.astype(jnp.int32)[:, None] + jnp.asarray([[0, 1, 0, 1]], jnp.int32)
     ys = y0.astype(jnp.int32)[:, None] + jnp.asarray([[0, 0, 1, 1]], jnp.int32)
     inside = (xs >= 0) & (xs < width) & (ys >= 0) & (ys < height)
-    flat = jnp.clip(ys, 0, height - 1) * width + jnp.clip(xs, 0, width - 1)
+    flat = jnp.clip(ys, 0, height - 1) * stride + jnp.clip(xs, 0, width - 1)
     idx = bin_map.reshape(-1)[flat].astype(jnp.int32)
     if seg is not None:
         idx = jnp.asarray(seg)[:, None] + idx
@@ -226,44 +236,48 @@ def _bilinear_box_cotangent(offsets, weights, seg, bin_map, weight_map, box, ct)
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
-def _smooth_sums(n_seg, offsets, weights, seg, bin_map, weight_map, box):
+def _smooth_sums(n_seg, offsets, weights, seg, bin_map, weight_map, box, valid_hw):
     """``_hard_sums`` whose reverse-mode derivative in the box is that of bilinear reads
     (:func:`_bilinear_box_cotangent`; a custom VJP: the forward values are the hard sums, bit for
-    bit). ``seg`` and ``weight_map`` may be ``None``; the sample tables get no cotangent."""
-    return _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box)
+    bit). ``seg``, ``weight_map`` and ``valid_hw`` may be ``None``; the sample tables and the
+    valid size get no cotangent."""
+    return _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box, valid_hw)
 
 
-def _smooth_sums_fwd(n_seg, offsets, weights, seg, bin_map, weight_map, box):
-    return _smooth_sums(n_seg, offsets, weights, seg, bin_map, weight_map, box), (offsets, weights, seg, bin_map,
-                                                                                     weight_map, box)
+def _smooth_sums_fwd(n_seg, offsets, weights, seg, bin_map, weight_map, box, valid_hw):
+    return _smooth_sums(n_seg, offsets, weights, seg, bin_map, weight_map, box, valid_hw), (
+        offsets, weights, seg, bin_map, weight_map, box, valid_hw)
 
 
 def _smooth_sums_bwd(n_seg, res, ct):
-    offsets, weights, seg, bin_map, weight_map, box = res
-    d_box = _bilinear_box_cotangent(offsets, weights, seg, bin_map, weight_map, box, ct)
+    offsets, weights, seg, bin_map, weight_map, box, valid_hw = res
+    d_box = _bilinear_box_cotangent(offsets, weights, seg, bin_map, weight_map, box, valid_hw, ct)
     d_map = None
     if weight_map is not None:  # the weight map's own cotangent: the transpose of the forward pass's hard reads
-        flat, inside, idx = _hard_reads(offsets, seg, bin_map, box)
+        flat, inside, idx = _hard_reads(offsets, seg, bin_map, box, valid_hw)
         w = jnp.where(inside, jnp.asarray(weights), 0.0) * ct[idx]
         d_map = jax.ops.segment_sum(w, flat, num_segments=weight_map.size).reshape(weight_map.shape)
-    return None, None, None, None, d_map, d_box
+    return None, None, None, None, d_map, d_box, None
 
 
 _smooth_sums.defvjp(_smooth_sums_fwd, _smooth_sums_bwd)
 
 
-def _sums(bin_map, box, offsets, weights, *, n_seg: int, seg=None, weight_map=None, gradient: str = "none"):
+def _sums(bin_map, box, offsets, weights, *, n_seg: int, seg=None, weight_map=None, gradient: str = "none",
+          valid_hw=None):
     """Weighted per-segment sample counts of a box (segment = ``seg + bin`` of each sample; a
     sample's weight is its kernel weight, times ``weight_map`` at its pixel where given).
-    ``gradient``: their derivative in ``box`` (see :data:`GRADIENTS`); the values are the same."""
+    ``gradient``: their derivative in ``box`` (see :data:`GRADIENTS`); the values are the same.
+    ``valid_hw``: the map's valid top-left region (samples beyond it count nothing)."""
+    vhw = None if valid_hw is None else jnp.asarray(valid_hw, jnp.int32)
     if _check_gradient(gradient) == "none":
-        return _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box)
+        return _hard_sums(offsets, weights, seg, n_seg, bin_map, weight_map, box, vhw)
     wm = None if weight_map is None else jnp.asarray(weight_map, jnp.float32)
-    return _smooth_sums(int(n_seg), offsets, weights, seg, bin_map, wm, box)
+    return _smooth_sums(int(n_seg), offsets, weights, seg, bin_map, wm, box, vhw)
 
 
 def box_histogram(bin_map: ArrayLike, box: ArrayLike, *, n_bins: int, grid: int = 24, ring: float | None = None,
-                  gradient: str = "none") -> jax.Array:
+                  gradient: str = "none", valid_hw: ArrayLike | None = None) -> jax.Array:
     """Epanechnikov-weighted, normalised histogram of one box (eqs. 4-5).
 
     Args:
@@ -279,6 +293,9 @@ def box_histogram(bin_map: ArrayLike, box: ArrayLike, *, n_bins: int, grid: int 
         so 0 almost everywhere) or ``"bilinear"`` (the derivative of the
         histogram with each sample read by bilinear interpolation between the
         four pixels around it; see :data:`GRADIENTS`). The values are the same.
+      valid_hw: ``(2,)`` ``(height, width)`` of the map's valid top-left region, which may
+        be traced (a map laid on a larger canvas, :class:`jaxsal.state.Features`): samples
+        beyond it lie outside the map. ``None``: the whole map.
 
     Returns:
       ``(n_bins,)`` float32 histogram ``q_u``: non-negative, summing to 1, or all
@@ -299,9 +316,9 @@ def box_histogram(bin_map: ArrayLike, box: ArrayLike, *, n_bins: int, grid: int 
     if box.shape != (4,):
         raise ValueError(f"box must have shape (4,) = (cx, cy, w, h), got {box.shape}")
     offsets, weights = grid_samples(int(grid)) if ring is None else ring_samples(int(grid), float(ring))
-    height, width = bin_map.shape
-    _, inside = _sample_indices(box, jnp.asarray(offsets), height, width)
-    hist = _sums(bin_map, box, offsets, weights, n_seg=int(n_bins), gradient=gradient)
+    height, width, stride = _valid(bin_map, valid_hw)
+    _, inside = _sample_indices(box, jnp.asarray(offsets), height, width, stride)
+    hist = _sums(bin_map, box, offsets, weights, n_seg=int(n_bins), gradient=gradient, valid_hw=valid_hw)
     total = jnp.sum(jnp.where(inside, jnp.asarray(weights), 0.0))
     # double-where safe division: no NaN (nor NaN gradient) for an empty box
     safe_total = jnp.where(total > 0, total, 1.0)
@@ -318,6 +335,7 @@ def box_cell_sums(
     square: bool = False,
     weight_map: ArrayLike | None = None,
     gradient: str = "none",
+    valid_hw: ArrayLike | None = None,
 ) -> jax.Array:
     """Unnormalised per-cell weighted bin counts of one box: ``(cells^2, n_bins)``.
 
@@ -333,18 +351,20 @@ def box_cell_sums(
       n_bins, grid, cells, square: static.
       weight_map: optional ``(H, W)`` non-negative per-pixel weights.
       gradient: the derivative in ``box``, as :func:`box_histogram`'s.
+      valid_hw: the map's valid region, as :func:`box_histogram`'s.
     """
     bin_map = jnp.asarray(bin_map)
     box = jnp.asarray(box, jnp.float32)
     offsets, weights = square_samples(int(grid)) if square else grid_samples(int(grid))
     seg = cell_of(offsets, int(cells)) * np.int32(n_bins)
     sums = _sums(bin_map, box, offsets, weights, n_seg=int(cells) ** 2 * int(n_bins), seg=seg, weight_map=weight_map,
-                 gradient=gradient)
+                 gradient=gradient, valid_hw=valid_hw)
     return sums.reshape(int(cells) ** 2, int(n_bins))
 
 
 def box_gradient_histogram(orientation_map: ArrayLike, magnitude_map: ArrayLike, box: ArrayLike, *,
-                           n_orientations: int, grid: int = 16, cells: int = 4, gradient: str = "none") -> jax.Array:
+                           n_orientations: int, grid: int = 16, cells: int = 4, gradient: str = "none",
+                           valid_hw: ArrayLike | None = None) -> jax.Array:
     """A HOG-like descriptor of one box: magnitude-weighted orientation histograms of
     ``cells x cells`` cells, ``(cells^2 * n_orientations,)``, normalised to sum 1 (all
     zeros when the box holds no gradient), so that :func:`bhattacharyya` compares two.
@@ -355,6 +375,7 @@ def box_gradient_histogram(orientation_map: ArrayLike, magnitude_map: ArrayLike,
       box: ``(4,)`` ``(cx, cy, w, h)`` in map pixels.
       n_orientations, grid, cells: static; ``grid`` samples per side (uniform weights).
       gradient: the derivative in ``box``, as :func:`box_histogram`'s.
+      valid_hw: the maps' valid region, as :func:`box_histogram`'s.
 
     Example:
       >>> import jax.numpy as jnp
@@ -365,19 +386,19 @@ def box_gradient_histogram(orientation_map: ArrayLike, magnitude_map: ArrayLike,
     """
     sums = box_cell_sums(orientation_map, box, n_bins=n_orientations, grid=grid, cells=cells, square=True,
                          weight_map=jnp.maximum(jnp.asarray(magnitude_map, jnp.float32), 0.0),
-                         gradient=gradient).reshape(-1)
+                         gradient=gradient, valid_hw=valid_hw).reshape(-1)
     total = jnp.sum(sums)
     safe = jnp.where(total > 0, total, 1.0)
     return jnp.where(total > 0, sums / safe, 0.0)
 
 
 def box_histograms(bin_map: ArrayLike, boxes: ArrayLike, *, n_bins: int, grid: int = 24, ring: float | None = None,
-                   gradient: str = "none") -> jax.Array:
+                   gradient: str = "none", valid_hw: ArrayLike | None = None) -> jax.Array:
     """:func:`box_histogram` vmapped over boxes: ``(N, 4)`` boxes -> ``(N, n_bins)``."""
     boxes = jnp.asarray(boxes, jnp.float32)
     if boxes.ndim != 2 or boxes.shape[-1] != 4:
         raise ValueError(f"boxes must have shape (N, 4), got {boxes.shape}")
-    fn = functools.partial(box_histogram, n_bins=n_bins, grid=grid, ring=ring, gradient=gradient)
+    fn = functools.partial(box_histogram, n_bins=n_bins, grid=grid, ring=ring, gradient=gradient, valid_hw=valid_hw)
     return jax.vmap(fn, in_axes=(None, 0))(bin_map, boxes)
 
 

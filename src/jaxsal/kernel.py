@@ -96,17 +96,17 @@ from jaxsal.color import channel_mean, rgb_bin_indices, to_float_image
 from jaxsal.config import SVM_NEGATIVES, SVM_POSITIVES, TrackerConfig
 from jaxsal.gradient import orientation_bins
 from jaxsal.params import TrackerParams
-from jaxsal.saliency import downsample, saliency_components, working_factor
+from jaxsal.saliency import downsample, saliency_components, working_factor, working_shape
 from jaxsal.state import Features, Info, TrackerState
 
-__all__ = ["Kernel", "build", "bin_dtype", "initial_info"]
+__all__ = ["Kernel", "build", "canvas", "canvas_side", "map_shapes", "crop", "bin_dtype", "initial_info"]
 
 
 class Kernel(NamedTuple):
     """The pure functions of one tracker for frames of one size (see the module docstring)."""
 
     config: TrackerConfig
-    frame_hw: tuple[int, int]
+    frame_hw: tuple[int, int] | None
     features: Callable[..., Features]
     intensity: Callable[[ArrayLike], jax.Array]
     init: Callable[..., TrackerState]
@@ -114,12 +114,18 @@ class Kernel(NamedTuple):
     scan: Callable[..., tuple[TrackerState, Info]]
 
 
-def build(config: TrackerConfig, frame_hw: tuple[int, int]) -> Kernel:
+def build(config: TrackerConfig, frame_hw: tuple[int, int] | None, *, pad: bool = True) -> Kernel:
     """The :class:`Kernel` of ``config`` for ``(H, W)`` frames.
 
     Args:
       config: static :class:`~jaxsal.config.TrackerConfig`.
-      frame_hw: ``(H, W)`` of the frames, static.
+      frame_hw: ``(H, W)`` of the frames, static: the shapes of ``features`` and
+        ``intensity``. ``init``, ``step`` and ``scan`` take the frame's size from the
+        features (``Features.frame_hw``, traced) and their shapes from the features'
+        canvases, so one compiled step serves every frame size with the same canvas
+        (:func:`canvas`); ``None`` builds a kernel for those three alone.
+      pad: lay the maps on :func:`canvas` (default); ``False``: maps of exactly
+        the frame's size (a compiled step per frame size; the same results).
 
     Returns:
       :class:`Kernel`; its functions take ``params`` as an explicit argument so
@@ -127,18 +133,70 @@ def build(config: TrackerConfig, frame_hw: tuple[int, int]) -> Kernel:
     """
     if not isinstance(config, TrackerConfig):
         raise TypeError(f"config must be a TrackerConfig, got {type(config).__name__}")
-    frame_hw = (int(frame_hw[0]), int(frame_hw[1]))
-    if min(frame_hw) < 1:
-        raise ValueError(f"frame_hw must be positive, got {frame_hw}")
+    if frame_hw is not None:
+        frame_hw = (int(frame_hw[0]), int(frame_hw[1]))
+        if min(frame_hw) < 1:
+            raise ValueError(f"frame_hw must be positive, got {frame_hw}")
     return Kernel(
         config=config,
         frame_hw=frame_hw,
-        features=functools.partial(_features, config),
-        intensity=functools.partial(_intensity, config),
-        init=functools.partial(_init, config, frame_hw),
-        step=functools.partial(_step, config, frame_hw),
-        scan=functools.partial(_scan, config, frame_hw),
+        features=functools.partial(_features, config, frame_hw, pad),
+        intensity=functools.partial(_intensity, config, frame_hw, pad),
+        init=functools.partial(_init, config),
+        step=functools.partial(_step, config),
+        scan=functools.partial(_scan, config),
     )
+
+
+# --------------------------------------------------------------------------- canvases
+
+
+def canvas_side(n: int) -> int:
+    """The canvas side of a map side ``n``: the smallest ``a * 2^e >= n`` with ``a`` in
+    ``{4, 5, 6, 7}`` (a quarter octave: at most 25 % more, ~10 % on average); 4 below 4."""
+    n = int(n)
+    if n <= 4:
+        return 4
+    e = (n - 1).bit_length() - 3  # 2^(e + 2) < n <= 2^(e + 3)
+    return next(a << e for a in (4, 5, 6, 7, 8) if a << e >= n)
+
+
+def map_shapes(config: TrackerConfig, frame_hw: tuple[int, int]) -> tuple[tuple[int, int], tuple[int, int]]:
+    """``((Hc, Wc), (h, w))``: the sizes of ``(H, W)`` frames' colour-resolution maps (bins, gradients,
+    the template's intensity) and working-size saliency maps."""
+    height, width = int(frame_hw[0]), int(frame_hw[1])
+    k = appearance.color_factor(config, height, width)
+    return (-(-height // k), -(-width // k)), working_shape(height, width, config.long_side)
+
+
+def canvas(config: TrackerConfig, frame_hw: tuple[int, int]) -> tuple[tuple[int, int], tuple[int, int]]:
+    """The canvases of ``(H, W)`` frames' maps, ``((Hc', Wc'), (s, s))``: each side of the
+    colour-resolution maps rounded up by :func:`canvas_side`, and one square for the saliency
+    maps (``s = min(long_side, canvas_side(max(h, w)))``: every frame larger than
+    ``long_side`` shares it). Frames whose canvases agree share their compiled ``init`` and
+    ``step``: at the default ``long_side`` 128, e.g. 624x352, 640x360 and 640x384 do."""
+    (hc, wc), (h, w) = map_shapes(config, frame_hw)
+    s = min(config.long_side, canvas_side(max(h, w)))
+    s = max(s, h, w)
+    return (canvas_side(hc), canvas_side(wc)), (s, s)
+
+
+def crop(config: TrackerConfig, frame_hw: tuple[int, int], features: Features) -> Features:
+    """``features`` of ``(H, W)`` frames with every map cut from its canvas to exactly its size
+    (the top-left corners), with or without a leading frame axis: for looking at the maps, or
+    for code that wants them unpadded; ``init`` and ``step`` take either."""
+    (hc, wc), (h, w) = map_shapes(config, frame_hw)
+    cut = lambda x, a, b: None if x is None else x[..., :a, :b]
+    f = features
+    return f._replace(bins=cut(f.bins, hc, wc), saliency=cut(f.saliency, h, w), intensity=cut(f.intensity, h, w),
+                      orientation=cut(f.orientation, hc, wc), magnitude=cut(f.magnitude, hc, wc),
+                      gray=cut(f.gray, hc, wc))
+
+
+def _on_canvas(x: jax.Array, hw: tuple[int, int]) -> jax.Array:
+    """``x`` (``(..., h, w)``) in the top-left corner of zeros of ``(..., H', W')``."""
+    pad = [(0, 0)] * (x.ndim - 2) + [(0, hw[0] - x.shape[-2]), (0, hw[1] - x.shape[-1])]
+    return jnp.pad(x, pad) if any(p[1] for p in pad) else x
 
 
 # --------------------------------------------------------------------------- features
@@ -166,17 +224,34 @@ def _color_maps(config: TrackerConfig, frame: jax.Array):
     return bins, ori, mag, (gray if (config.cf_size or config.dsst_scales) else None)
 
 
-def _features(config: TrackerConfig, params: TrackerParams, frames: ArrayLike, prev_intensity: ArrayLike | None = None) -> Features:
+def _shapes(config, frame_hw, pad, frames_hw):
+    if frame_hw is None:
+        raise ValueError("this kernel was built without a frame size (frame_hw=None): it has no features")
+    if tuple(frames_hw) != frame_hw:
+        raise ValueError(f"frames of {frames_hw[0]}x{frames_hw[1]} given to a kernel built for {frame_hw[0]}x{frame_hw[1]}")
+    return canvas(config, frame_hw) if pad else map_shapes(config, frame_hw)
+
+
+def _features(config: TrackerConfig, frame_hw, pad: bool, params: TrackerParams, frames: ArrayLike,
+              prev_intensity: ArrayLike | None = None) -> Features:
     frames = jnp.asarray(frames)
+    color_hw, sal_hw = _shapes(config, frame_hw, pad, frames.shape[1:3])
+    h, w = working_shape(frame_hw[0], frame_hw[1], config.long_side)
+    if prev_intensity is not None:  # the last frame's features.intensity (a canvas) or the map itself
+        prev_intensity = jnp.asarray(prev_intensity)[..., :h, :w]
     bins, ori, mag, gray = jax.vmap(functools.partial(_color_maps, config))(frames)
     comps, inten = saliency_components(frames, prev_intensity, params.pft_sigma, config.long_side)
-    return Features(bins, comps, inten, ori, mag, gray)
+    on = lambda x, hw: None if x is None else _on_canvas(x, hw)
+    hw = jnp.broadcast_to(jnp.asarray(frame_hw, jnp.int32), (frames.shape[0], 2))
+    return Features(on(bins, color_hw), on(comps, sal_hw), on(inten, sal_hw), on(ori, color_hw), on(mag, color_hw),
+                    on(gray, color_hw), hw)
 
 
-def _intensity(config: TrackerConfig, frame: ArrayLike) -> jax.Array:
+def _intensity(config: TrackerConfig, frame_hw, pad: bool, frame: ArrayLike) -> jax.Array:
     frame = jnp.asarray(frame)
+    _, sal_hw = _shapes(config, frame_hw, pad, frame.shape[:2])
     k = working_factor(frame.shape[0], frame.shape[1], config.long_side)
-    return jnp.mean(downsample(frame, k), axis=-1)
+    return _on_canvas(jnp.mean(downsample(frame, k), axis=-1), sal_hw)
 
 
 # --------------------------------------------------------------------------- init and step
@@ -211,9 +286,16 @@ def _learn(config, params, maps, svm_state, box, learn, n_iter, feats: appearanc
     return jax.tree_util.tree_map(lambda a, b: jnp.where(jnp.any(mask), a, b), new, svm_state)
 
 
-def _init(config: TrackerConfig, frame_hw, key: jax.Array, params: TrackerParams, features: Features, box: ArrayLike) -> TrackerState:
+def _frame_hw(features: Features):
+    if features.frame_hw is None:
+        raise ValueError("features without frame_hw: make them with the kernel's features")
+    return features.frame_hw
+
+
+def _init(config: TrackerConfig, key: jax.Array, params: TrackerParams, features: Features, box: ArrayLike) -> TrackerState:
     box_c = xywh_to_cxcywh(box)
-    maps = appearance.frame_maps(config, params, features, frame_hw)
+    frame_hw = _frame_hw(features)
+    maps = appearance.frame_maps(config, params, features)
     models = appearance.initial_template(config, params, maps, appearance.initial_models(config, maps, box_c), box_c)
     x0 = jnp.broadcast_to(particle.states_from_boxes(box_c), (config.n_particles, 4))
     x = particle.propagate(
@@ -223,7 +305,7 @@ def _init(config: TrackerConfig, frame_hw, key: jax.Array, params: TrackerParams
         sigma_aspect=params.sigma_aspect * params.init_spread,
         velocity=0.0,
     )
-    x = particle.clip_states(x, *frame_hw)
+    x = particle.clip_states(x, frame_hw[0], frame_hw[1])
     n = config.n_particles
     svm_state = None
     if config.svm_budget:
@@ -255,10 +337,11 @@ def _confidence(config: TrackerConfig, params: TrackerParams, est: appearance.Sc
     return jnp.exp(sum(parts) / len(parts))
 
 
-def _step(config: TrackerConfig, frame_hw, key: jax.Array, params: TrackerParams, state: TrackerState, features: Features):
+def _step(config: TrackerConfig, key: jax.Array, params: TrackerParams, state: TrackerState, features: Features):
     k_dyn, k_res = jax.random.split(key)
-    height, width = frame_hw
-    maps = appearance.frame_maps(config, params, features, frame_hw)
+    frame_hw = _frame_hw(features)
+    height, width = frame_hw[0], frame_hw[1]
+    maps = appearance.frame_maps(config, params, features)
 
     # (2) eq. 2 dynamics
     x = particle.propagate(
@@ -275,7 +358,8 @@ def _step(config: TrackerConfig, frame_hw, key: jax.Array, params: TrackerParams
     cf = appearance.correlation_response(config, params, maps, state.models, state.box)
     boxes = particle.boxes_from_states(x)
     if config.redetect_candidates:
-        cand, valid = redetect.candidate_boxes(maps.saliency, config.redetect_candidates, maps.saliency_factor, state.box[2:])
+        cand, valid = redetect.candidate_boxes(maps.saliency, config.redetect_candidates, maps.saliency_factor, state.box[2:],
+                                               maps.saliency_hw)
         boxes = jnp.concatenate([boxes, cand])
     else:
         # One more box, the last estimate (its score unused), so that XLA:CPU computes the particles' boxes
@@ -378,14 +462,14 @@ def _step(config: TrackerConfig, frame_hw, key: jax.Array, params: TrackerParams
     return new_state, info
 
 
-def _scan(config: TrackerConfig, frame_hw, keys: jax.Array, params: TrackerParams, state: TrackerState,
+def _scan(config: TrackerConfig, keys: jax.Array, params: TrackerParams, state: TrackerState,
           features: Features, valid: ArrayLike | None = None):
     n = keys.shape[0]
     ok = jnp.ones((n,), bool) if valid is None else jnp.asarray(valid, bool)
 
     def body(s, inp):
         k, f, v = inp
-        s2, info = _step(config, frame_hw, k, params, s, f)
+        s2, info = _step(config, k, params, s, f)
         return jax.tree_util.tree_map(lambda a, b: jnp.where(v, a, b), s2, s), info
 
     return lax.scan(body, state, (keys, features, ok))

@@ -66,15 +66,16 @@ __all__ = ["Tracker", "programs"]
 
 
 class Programs(NamedTuple):
-    """The compiled programs of one ``(config, frame size)``.
+    """The compiled programs of one ``(config, frame size)`` (``init`` and ``step`` are shared by
+    every frame size whose maps have the same canvas, :func:`jaxsal.kernel.canvas`).
 
     Attributes:
       features: ``(params, bgr, frame, prev_intensity) -> Features``: one
         ``(H, W, 3)`` uint8 frame's features (motion against ``prev_intensity``);
         ``bgr`` is a traced bool (the frame's channel order, flipped inside:
         one program serves both orders).
-      intensity: ``(bgr, frame) -> (h, w)``: a frame's working-size intensity
-        (frame 0's motion reference is the next frame's).
+      intensity: ``(bgr, frame) -> (h', w')``: a frame's working-size intensity on its
+        canvas (frame 0's motion reference is the next frame's).
       init: ``(key, params, features, box) -> state``: the target models and
         the particle cloud of frame 0; its key is ``fold_in(key, 0)``; ``box``
         is OpenCV's 0-based ``(x, y, w, h)``.
@@ -115,6 +116,16 @@ def programs(config: TrackerConfig, frame_hw: tuple[int, int]) -> Programs:
     def intensity(bgr, frame):
         return k.intensity(_rgb(bgr, frame))
 
+    init, step = _state_programs(config)
+    return Programs(features=jax.jit(features), intensity=jax.jit(intensity), init=init, step=step)
+
+
+@functools.lru_cache(maxsize=32)
+def _state_programs(config: TrackerConfig):
+    """``init`` and ``step``, jitted once per config: they take their shapes from the features'
+    canvases, so every frame size with the same canvas shares their compiled programs."""
+    k = kernel.build(config, None)
+
     def init(key, params, feats, box):
         return k.init(jax.random.fold_in(key, jnp.uint32(0)), params, feats, cv_to_xywh(box))
 
@@ -124,7 +135,7 @@ def programs(config: TrackerConfig, frame_hw: tuple[int, int]) -> Programs:
         summary = jnp.concatenate([xywh_to_cv(info.box), info.confidence[None], info.lost.astype(jnp.float32)[None]])
         return state, info, summary
 
-    return Programs(features=jax.jit(features), intensity=jax.jit(intensity), init=jax.jit(init), step=jax.jit(step))
+    return jax.jit(init), jax.jit(step)
 
 
 def _check_cv_box(box, height: int, width: int) -> np.ndarray:

@@ -36,7 +36,7 @@ def _max_filter(s: jax.Array, radius: int) -> jax.Array:
     return functools.reduce(jnp.maximum, [rows[:, j:j + width] for j in range(size)])
 
 
-def saliency_peaks(saliency: jax.Array, k: int, *, radius: int = 2) -> tuple[jax.Array, jax.Array]:
+def saliency_peaks(saliency: jax.Array, k: int, *, radius: int = 2, valid_hw: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """The ``k`` strongest local maxima of a map (non-maximum suppression).
 
     A pixel is a peak when it is the maximum of its ``(2 radius + 1)^2``
@@ -48,6 +48,7 @@ def saliency_peaks(saliency: jax.Array, k: int, *, radius: int = 2) -> tuple[jax
       k: number of peaks (static); if the map has fewer local maxima the
         remaining entries are the strongest non-peak pixels (value ``-inf``
         in ``values``).
+      valid_hw: as :func:`candidate_boxes`' (the map is 0 beyond it).
 
     Returns:
       ``(xy, values)``: ``(k, 2)`` float32 pixel centres ``(x + 0.5, y + 0.5)``
@@ -55,6 +56,10 @@ def saliency_peaks(saliency: jax.Array, k: int, *, radius: int = 2) -> tuple[jax
     """
     s = jnp.asarray(saliency, jnp.float32)
     height, width = s.shape
+    if valid_hw is not None:  # a map on a canvas: nothing beyond its corner is a peak
+        hw = jnp.asarray(valid_hw, jnp.int32)
+        inside = (jnp.arange(height)[:, None] < hw[0]) & (jnp.arange(width)[None, :] < hw[1])
+        s = jnp.where(inside, s, 0.0)
     local_max = _max_filter(s, radius)
     is_peak = (s >= local_max) & (s > 0)
     scored = jnp.where(is_peak, s, -jnp.inf).reshape(-1)
@@ -67,7 +72,8 @@ def saliency_peaks(saliency: jax.Array, k: int, *, radius: int = 2) -> tuple[jax
     return xy, values
 
 
-def candidate_boxes(saliency: jax.Array, k: int, factor: int, size: jax.Array) -> tuple[jax.Array, jax.Array]:
+def candidate_boxes(saliency: jax.Array, k: int, factor: int, size: jax.Array,
+                    valid_hw: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """Boxes ``(k, 4)`` ``(cx, cy, w, h)`` in frame pixels on the ``k`` saliency peaks.
 
     Args:
@@ -75,11 +81,13 @@ def candidate_boxes(saliency: jax.Array, k: int, factor: int, size: jax.Array) -
       k: number of candidates (static).
       factor: working-size downsampling factor (frame pixel = ``factor`` x map pixel).
       size: ``(2,)`` width and height to give every candidate (the current estimate's).
+      valid_hw: ``(2,)`` ``(h, w)`` of the map's valid top-left region when it lies on a
+        larger canvas (:class:`jaxsal.state.Features`); ``None``: the whole map.
 
     Returns:
       ``(boxes, valid)``: the boxes and a ``(k,)`` mask of real peaks.
     """
-    xy, values = saliency_peaks(saliency, k)
+    xy, values = saliency_peaks(saliency, k, valid_hw=valid_hw)
     centres = xy * factor
     boxes = jnp.concatenate([centres, jnp.broadcast_to(size, (k, 2))], axis=-1)
     return boxes, jnp.isfinite(values)

@@ -88,13 +88,14 @@ def scale_factors(n_scales: int, step: float) -> jax.Array:
 
 
 def scale_features(intensity: ArrayLike, box: jax.Array, *, n_scales: int, size: int, step: float,
-                   n_orientations: int) -> jax.Array:
-    """``(S, d)`` features of the ``S`` patches around ``box`` ``(cx, cy, w, h)``, Hann-weighted over scales."""
+                   n_orientations: int, valid_hw: ArrayLike | None = None) -> jax.Array:
+    """``(S, d)`` features of the ``S`` patches around ``box`` ``(cx, cy, w, h)``, Hann-weighted over scales
+    (``valid_hw``: ``intensity``'s valid region, :func:`jaxsal.correlation.patch_channels`)."""
     factors = scale_factors(n_scales, step)
     boxes = jnp.concatenate([jnp.broadcast_to(box[:2], (n_scales, 2)), box[None, 2:] * factors[:, None]], axis=-1)
     img = jnp.asarray(intensity, jnp.float32)
     feats = jax.vmap(lambda b: patch_channels(img, b, size=size, padding=1.0, n_orientations=n_orientations,
-                                                  window=False))(boxes)
+                                                  window=False, valid_hw=valid_hw))(boxes)
     c, n = feats.shape[1], size // CELL
     cells = feats.reshape(n_scales, c, n, CELL, n, CELL).mean(axis=(3, 5))  # (S, C, n, n) cell means
     # each cell's channel vector to unit length (HOG's normalisation): layouts, not gradient energy
@@ -114,7 +115,7 @@ def _label(n_scales: int, sigma: ArrayLike) -> jax.Array:
 
 
 def learn(model: ScaleFilter, intensity: ArrayLike, box: jax.Array, *, step: float, rate: ArrayLike, sigma: ArrayLike,
-          n_orientations: int, learn: ArrayLike = True) -> ScaleFilter:
+          n_orientations: int, learn: ArrayLike = True, valid_hw: ArrayLike | None = None) -> ScaleFilter:
     """Blend the filter towards the scales around ``box`` (rate 1 on the first learned frame).
 
     Args:
@@ -124,32 +125,35 @@ def learn(model: ScaleFilter, intensity: ArrayLike, box: jax.Array, *, step: flo
       step: ratio between neighbouring scales (static).
       rate: running-average rate. sigma: label width in scale steps.
       learn: whether to learn at all this frame (else the model is returned unchanged).
+      valid_hw: ``intensity``'s valid region (:func:`scale_features`).
     """
     n_scales = _n_scales(model)
     size = _patch_size(model, n_orientations)
     x = jnp.fft.rfft(scale_features(intensity, box, n_scales=n_scales, size=size, step=step,
-                                    n_orientations=n_orientations), axis=0)
+                                    n_orientations=n_orientations, valid_hw=valid_hw), axis=0)
     num = _label(n_scales, sigma)[:, None] * jnp.conj(x)
     den = jnp.sum(jnp.real(x * jnp.conj(x)), axis=1)
     return blend(model, num, den, rate, learn)
 
 
 def response(model: ScaleFilter, intensity: ArrayLike, box: jax.Array, *, step: float, reg: ArrayLike,
-             n_orientations: int) -> jax.Array:
-    """The ``(S,)`` response over the scales around ``box``; entry ``k`` scores the size ``box * scale_factors[k]``."""
+             n_orientations: int, valid_hw: ArrayLike | None = None) -> jax.Array:
+    """The ``(S,)`` response over the scales around ``box``; entry ``k`` scores the size ``box * scale_factors[k]``
+    (``valid_hw``: ``intensity``'s valid region)."""
     n_scales = _n_scales(model)
     size = _patch_size(model, n_orientations)
     z = jnp.fft.rfft(scale_features(intensity, box, n_scales=n_scales, size=size, step=step,
-                                    n_orientations=n_orientations), axis=0)
+                                    n_orientations=n_orientations, valid_hw=valid_hw), axis=0)
     r = jnp.fft.irfft(jnp.sum(model.num * z, axis=1) / (model.den + ridge(model.den, reg)), n=n_scales)
     return jnp.where(model.learned, r, 0.0).astype(jnp.float32)
 
 
 def best_scale(model: ScaleFilter, intensity: ArrayLike, box: jax.Array, *, step: float, reg: ArrayLike,
-               n_orientations: int) -> jax.Array:
-    """The factor of the response's peak (``()``); 1 while nothing is learned or the response is flat."""
+               n_orientations: int, valid_hw: ArrayLike | None = None) -> jax.Array:
+    """The factor of the response's peak (``()``); 1 while nothing is learned or the response is flat
+    (``valid_hw``: ``intensity``'s valid region)."""
     n_scales = _n_scales(model)
-    r = response(model, intensity, box, step=step, reg=reg, n_orientations=n_orientations)
+    r = response(model, intensity, box, step=step, reg=reg, n_orientations=n_orientations, valid_hw=valid_hw)
     k = jnp.arange(n_scales) - (n_scales - 1) // 2
     r = r - 1e-6 * jnp.abs(k).astype(jnp.float32) * jnp.maximum(jnp.max(jnp.abs(r)), 1e-12)  # ties: the smaller change
     best = jnp.argmax(r)

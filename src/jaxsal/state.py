@@ -49,16 +49,26 @@ class TrackerState(NamedTuple):
 class Features(NamedTuple):
     """Frame-only features (no dependence on ``TrackerParams`` except ``pft_sigma``).
 
+    Every map lies in the top-left corner of a *canvas* at least its size
+    (:func:`jaxsal.kernel.canvas`: sizes rounded up a quarter octave, so that frames of
+    nearby sizes give arrays of one shape and share the compiled ``init`` / ``step``);
+    the rest of the canvas is 0 and is never read. ``frame_hw`` says where the maps end.
+
     Attributes:
-      bins: ``(Hc, Wc)`` HSI bin map (``Hc = H`` unless ``color_long_side``), the narrowest
-        unsigned type that holds the bins (:func:`jaxsal.kernel.bin_dtype`: ``uint8`` for 256).
-      saliency: ``(3, h, w)`` float32 ``(S_c, S_I, S_M)`` at the working size.
-      intensity: ``(h, w)`` working-size intensity (the next frame's motion reference).
-      orientation: ``(Hc, Wc)`` gradient orientation bins (``uint8``), or ``None``
+      bins: ``(Hc', Wc')`` canvas of the ``(Hc, Wc)`` HSI bin map (``Hc = H`` unless
+        ``color_long_side``), the narrowest unsigned type that holds the bins
+        (:func:`jaxsal.kernel.bin_dtype`: ``uint8`` for 256).
+      saliency: ``(3, h', w')`` float32 canvas of ``(S_c, S_I, S_M)`` at the ``(h, w)`` working size.
+      intensity: ``(h', w')`` canvas of the working-size intensity (the next frame's motion reference).
+      orientation: ``(Hc', Wc')`` gradient orientation bins (``uint8``), or ``None``
         without the shape cue (``TrackerConfig.gradient_bins == 0``).
-      magnitude: ``(Hc, Wc)`` float32 gradient magnitudes, or ``None``.
-      gray: ``(Hc, Wc)`` float32 intensity for the correlation template and the
+      magnitude: ``(Hc', Wc')`` float32 gradient magnitudes, or ``None``.
+      gray: ``(Hc', Wc')`` float32 intensity for the correlation template and the
         scale filter, or ``None`` without both (``cf_size == dsst_scales == 0``).
+      frame_hw: ``(2,)`` int32 ``(H, W)`` of the frame, from which the step derives the
+        maps' true sizes and scales (traced: it is data, not shape). ``None`` (features
+        built by hand) means maps of exactly their frame's size, which the step then
+        needs statically (:func:`jaxsal.appearance.frame_maps`).
     """
 
     bins: jax.Array
@@ -67,6 +77,7 @@ class Features(NamedTuple):
     orientation: jax.Array | None = None
     magnitude: jax.Array | None = None
     gray: jax.Array | None = None
+    frame_hw: jax.Array | None = None
 
 
 class Models(NamedTuple):

@@ -124,26 +124,43 @@ def target_keys(key: jax.Array, n_targets: int) -> jax.Array:
 
 
 # --------------------------------------------------------------------------- compiled programs
-# One program per (config, frame size, batching); ``batch`` is None (one
-# target, one setting), "params" (P settings; features per setting, as they
-# depend on pft_sigma) or "targets" (K targets; features once for all).
+# The features programs are compiled per (config, frame size, batching); the init and step programs
+# per (config, batching) and the shapes of the features' canvases (kernel.canvas), so frames of
+# nearby sizes share them. ``batch`` is None (one target, one setting), "params" (P settings;
+# features per setting, as they depend on pft_sigma) or "targets" (K targets; features once for all).
 
 
 @functools.partial(jax.jit, static_argnames=("config", "frame_hw", "batch"))
-def _init_program(config, frame_hw, batch, key, params, frame, box, next_frame):
+def _first_features(config, frame_hw, batch, params, frame, next_frame):
+    """Frame 0's features (motion against frame 1 where known, as ``init`` documents)."""
     k = kernel.build(config, frame_hw)
 
-    def one(kk, p, b):
+    def one(p):
         prev = None if next_frame is None else k.intensity(next_frame)
-        feats = jax.tree_util.tree_map(lambda a: a[0], k.features(p, frame[None], prev))
-        state = k.init(kk, p, feats, b)
+        return jax.tree_util.tree_map(lambda a: a[0], k.features(p, frame[None], prev))
+
+    return jax.vmap(one)(params) if batch == "params" else one(params)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "batch"))
+def _init_state(config, batch, key, params, feats, box):
+    k = kernel.build(config, None)
+
+    def one(kk, p, f, b):
+        state = k.init(kk, p, f, b)
         return state, jax.tree_util.tree_map(lambda a: a[None], kernel.initial_info(config, state))
 
     if batch == "params":
-        return jax.vmap(lambda p: one(key, p, box))(params)
+        return jax.vmap(lambda p, f: one(key, p, f, box))(params, feats)
     if batch == "targets":
-        return jax.vmap(lambda kk, b: one(kk, params, b))(key, box)
-    return one(key, params, box)
+        return jax.vmap(lambda kk, b: one(kk, params, feats, b))(key, box)
+    return one(key, params, feats, box)
+
+
+def _init_program(config, frame_hw, batch, key, params, frame, box, next_frame):
+    """Frame 0: its features, then ``init``, two compiled programs dispatched back to back."""
+    feats = _first_features(config, frame_hw, batch, params, frame, next_frame)
+    return _init_state(config, batch, key, params, feats, box)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "frame_hw", "batch"))
@@ -156,11 +173,11 @@ def _chunk_features(config, frame_hw, batch, params, state, frames):
     return k.features(params, frames, prev)
 
 
-@functools.partial(jax.jit, static_argnames=("config", "frame_hw", "batch"))
-def _chunk_scan(config, frame_hw, batch, key, start, params, state, feats, valid):
+@functools.partial(jax.jit, static_argnames=("config", "batch"))
+def _chunk_scan(config, batch, key, start, params, state, feats, valid):
     """``step`` over a chunk's features (``start``: the first frame's index); the frames' keys are
     derived here, so no per-chunk host op compiles."""
-    k = kernel.build(config, frame_hw)
+    k = kernel.build(config, None)
     n = valid.shape[0]
     if batch == "targets":
         keys = jax.vmap(lambda kk: frame_keys(kk, start, n))(key)
@@ -177,7 +194,7 @@ def _chunk_program(config, frame_hw, batch, key, start, params, state, frames, v
     program ~1.2x slower per frame (DragonBaby, ``full``: 365 against 429 FPS in alternating calls,
     boxes bit for bit the same)."""
     feats = _chunk_features(config, frame_hw, batch, params, state, frames)
-    return _chunk_scan(config, frame_hw, batch, key, start, params, state, feats, valid)
+    return _chunk_scan(config, batch, key, start, params, state, feats, valid)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "frame_hw"))
@@ -186,14 +203,14 @@ def _frame_features(config, frame_hw, params, state, frame):
     return jax.tree_util.tree_map(lambda a: a[0], k.features(params, frame[None], state.prev_intensity))
 
 
-@functools.partial(jax.jit, static_argnames=("config", "frame_hw"))
-def _kernel_step(config, frame_hw, key, params, state, feats):
-    return kernel.build(config, frame_hw).step(key, params, state, feats)
+@functools.partial(jax.jit, static_argnames=("config",))
+def _kernel_step(config, key, params, state, feats):
+    return kernel.build(config, None).step(key, params, state, feats)
 
 
 def _step_program(config, frame_hw, key, params, state, frame):
     """One frame: its features, then ``step``, two compiled programs dispatched back to back (see ``_chunk_program``)."""
-    return _kernel_step(config, frame_hw, key, params, state, _frame_features(config, frame_hw, params, state, frame))
+    return _kernel_step(config, key, params, state, _frame_features(config, frame_hw, params, state, frame))
 
 
 # --------------------------------------------------------------------------- frame by frame

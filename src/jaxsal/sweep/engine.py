@@ -164,6 +164,9 @@ def sweep_sequence(
     rep = NamedSharding(mesh, P())
     shard = NamedSharding(mesh, P(AXIS))
     shape_key = (config, frame_hw, str(frames.dtype), block, mesh, t_total > 1)
+    # init and the steps take their shapes from the features' canvases: one program for every frame
+    # size with the same canvas (kernel.canvas)
+    canvas_key = (config, kernel.canvas(config, frame_hw), block, mesh)
     c = config.chunk
     out = np.full((n_rows, t_total, 4), np.nan)
     out[:, 0] = box_g
@@ -186,7 +189,7 @@ def sweep_sequence(
         for rows in group:
             prm = jax.tree_util.tree_map(lambda a: put(a, shard), _pad_rows(params, rows, per_call))
             args = (prm, feats0, box_r, key0)
-            iprog = programs.get("init", shape_key, lambda: jax.jit(functools.partial(_init_blocks, k, mesh), out_shardings=shard), args)
+            iprog = programs.get("init", canvas_key, lambda: jax.jit(functools.partial(_init_blocks, k, mesh), out_shardings=shard), args)
             states.append((prm, iprog(*args)))
         prev = feats0.intensity
         for start in range(1, t_total, c):
@@ -203,7 +206,7 @@ def sweep_sequence(
             ok = put(valid, rep)
             for i, (prm, st) in enumerate(states):
                 args = (prm, st, feats, kd, ok)
-                sprog = programs.get("steps", shape_key, lambda: jax.jit(functools.partial(_step_blocks, k, mesh),
+                sprog = programs.get("steps", canvas_key, lambda: jax.jit(functools.partial(_step_blocks, k, mesh),
                                                                           out_shardings=(shard, shard)), args)
                 st, boxes = sprog(*args)
                 states[i] = (prm, st)

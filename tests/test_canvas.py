@@ -1,0 +1,146 @@
+"""Maps on canvases (kernel.canvas): the frame size is data to init / step, so frames of nearby sizes
+share their compiled programs, and the padded maps give exactly the results of unpadded ones."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxsal import appearance, kernel, presets, tracker
+from jaxsal.config import TrackerConfig
+from jaxsal.params import TrackerParams
+from jaxsal.saliency import working_shape
+from jaxsal.sweep import count_compilations
+from jaxsal.synthetic import synthetic_clip
+
+SMALL = dict(n_particles=24, grid=10, saliency_grid=8, gradient_grid=8, chunk=4)
+CONFIGS = {
+    # the default's cues (ring, contrast, correlation template, ASVM, re-detection) at a small size
+    "full": presets.preset("full", **SMALL, long_side=48),
+    # colour maps at a factor of 2, the shape cue, cells, the scale filter
+    "cells": (TrackerConfig(**SMALL, color_cells=2, gradient_bins=6, color_long_side=48, long_side=32, ring=0.0,
+                            surround=2.0, dsst_scales=7, cf_size=16), TrackerParams()),
+    # the paper as printed: re-detection on every frame, and the explicit scale search
+    "paper": (presets.preset("paper", **SMALL, long_side=40)[0].replace(scale_steps=3), presets.preset("paper")[1]),
+}
+
+
+def test_canvas_side_is_the_quarter_octave_above():
+    ladder = {a << e for e in range(16) for a in (4, 5, 6, 7)}
+    prev = 0
+    for n in range(1, 5000):
+        c = kernel.canvas_side(n)
+        assert c >= n and c in ladder and c >= prev
+        assert c <= max(4, 1.25 * n)
+        assert kernel.canvas_side(c) == c
+        prev = c
+
+
+def test_canvas_covers_the_maps_and_nearby_sizes_share_it():
+    config, _ = presets.preset("full")
+    for hw in [(1, 1), (48, 64), (96, 128), (240, 320), (352, 624), (360, 640), (720, 1280), (1080, 1920), (2000, 37)]:
+        (hc, wc), (hs, ws) = kernel.canvas(config, hw)
+        (mh, mw), (sh, sw) = kernel.map_shapes(config, hw)
+        assert (mh, mw) == hw  # full keeps its colour maps at the frame's resolution
+        assert (sh, sw) == working_shape(*hw, config.long_side)
+        assert hc >= mh and wc >= mw and hs >= sh and ws >= sw and hs == ws
+    assert kernel.canvas(config, (352, 624)) == kernel.canvas(config, (360, 640)) == kernel.canvas(config, (384, 640))
+    assert kernel.canvas(config, (360, 640)) == ((384, 640), (128, 128))
+    assert kernel.canvas(config, (360, 640)) != kernel.canvas(config, (480, 640))
+
+
+def test_map_geometry_is_the_static_one():
+    """The traced factors and sizes the step derives from ``frame_hw`` are the static functions' values."""
+    for config in (CONFIGS["full"][0], CONFIGS["cells"][0]):
+        geo = jax.jit(lambda hw, c=config: appearance.map_geometry(c, hw))
+        for hw in [(1, 1), (7, 300), (48, 64), (97, 131), (360, 640), (1080, 1920)]:
+            chw, kc, shw, ks = (np.asarray(a) for a in geo(jnp.asarray(hw)))
+            (mh, mw), (sh, sw) = kernel.map_shapes(config, hw)
+            assert tuple(chw) == (mh, mw) and tuple(shw) == (sh, sw)
+            assert int(kc) == appearance.color_factor(config, *hw)
+            assert (-(-hw[0] // int(ks)), -(-hw[1] // int(ks))) == (sh, sw)
+
+
+@pytest.fixture(scope="module")
+def clip():
+    # 90 x 122: every canvas is larger than its map (colour 96 x 128); the target runs into the border
+    return synthetic_clip(seed=4, n_frames=9, height=90, width=122, occlusion=None, jump_at=5)
+
+
+def _run(config, params, frames, box, pad):
+    k = kernel.build(config, frames.shape[1:3], pad=pad)
+    feats = jax.jit(k.features)(params, frames, k.intensity(frames[1]))
+    first = jax.tree_util.tree_map(lambda a: a[0], feats)
+    rest = jax.tree_util.tree_map(lambda a: a[1:], feats)
+    state = jax.jit(k.init)(jax.random.key(0), params, first, jnp.asarray(box, jnp.float32))
+    keys = tracker.frame_keys(jax.random.key(1), 1, frames.shape[0] - 1)
+    state, info = jax.jit(k.scan)(keys, params, state, rest)
+    return feats, state, info
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_padded_maps_track_exactly_as_unpadded_ones(name, clip):
+    """Every state and info field (the models, the template, the scale filter, the ASVM) is the same
+    bit for bit on canvases as on maps of the frame's size; the canvases hold the maps in their corner
+    and zeros elsewhere, and ``crop`` gives back the unpadded maps."""
+    config, params = CONFIGS[name]
+    params = params.as_arrays()
+    box = clip.boxes[0] + np.array([-60.0, 0.0, 0.0, 0.0])  # partly outside the frame (x = -6, w = 16)
+    f_pad, s_pad, i_pad = _run(config, params, clip.frames, box, pad=True)
+    f_raw, s_raw, i_raw = _run(config, params, clip.frames, box, pad=False)
+    assert f_pad.bins.shape[1:] == kernel.canvas(config, clip.frames.shape[1:3])[0] != f_raw.bins.shape[1:]
+    cropped = kernel.crop(config, clip.frames.shape[1:3], f_pad)
+    for got, want in zip(jax.tree_util.tree_leaves(cropped), jax.tree_util.tree_leaves(f_raw), strict=True):
+        np.testing.assert_array_equal(got, want)
+    (hc, wc), (hs, ws) = kernel.map_shapes(config, clip.frames.shape[1:3])
+    assert not np.asarray(f_pad.bins)[:, hc:].any() and not np.asarray(f_pad.bins)[:, :, wc:].any()
+    assert not np.asarray(f_pad.saliency)[..., hs:, :].any() and not np.asarray(f_pad.saliency)[..., ws:].any()
+    np.testing.assert_array_equal(f_pad.frame_hw, np.broadcast_to(clip.frames.shape[1:3], (clip.frames.shape[0], 2)))
+    for a, b in ((s_pad._replace(prev_intensity=None), s_raw._replace(prev_intensity=None)), (i_pad, i_raw)):
+        for path, got in jax.tree_util.tree_leaves_with_path(a):
+            want = jax.tree_util.tree_leaves(b)[[p for p, _ in jax.tree_util.tree_leaves_with_path(b)].index(path)]
+            np.testing.assert_array_equal(got, want, err_msg=jax.tree_util.keystr(path))
+    np.testing.assert_array_equal(np.asarray(s_pad.prev_intensity)[:hs, :ws], s_raw.prev_intensity)
+    assert box[0] < 1.0 < box[0] + box[2]
+
+
+def test_a_padded_map_reads_nothing_beyond_its_corner(clip):
+    """Garbage written into the canvas beyond the maps changes nothing: the step reads only the corners."""
+    config, params = CONFIGS["full"]
+    params = params.as_arrays()
+    k = kernel.build(config, clip.frames.shape[1:3])
+    feats = jax.jit(k.features)(params, clip.frames[:3])
+    (hc, wc), (hs, ws) = kernel.map_shapes(config, clip.frames.shape[1:3])
+
+    def spoil(f):
+        fill = lambda x, h, w, v: x.at[..., h:, :].set(v).at[..., :, w:].set(v)
+        return f._replace(bins=fill(f.bins, hc, wc, 200), saliency=fill(f.saliency, hs, ws, 1.0),
+                          gray=fill(f.gray, hc, wc, 1.0))
+
+    outs = []
+    for f in (feats, spoil(feats)):
+        first = jax.tree_util.tree_map(lambda a: a[0], f)
+        rest = jax.tree_util.tree_map(lambda a: a[1:], f)
+        state = jax.jit(k.init)(jax.random.key(0), params, first, jnp.asarray(clip.boxes[0], jnp.float32))
+        outs.append(jax.jit(k.scan)(jax.random.split(jax.random.key(1), 2), params, state, rest)[1])
+    for got, want in zip(jax.tree_util.tree_leaves(outs[1]), jax.tree_util.tree_leaves(outs[0]), strict=True):
+        np.testing.assert_array_equal(got, want)
+
+
+def test_frames_with_one_canvas_share_the_compiled_step():
+    """Two frame sizes with the same canvas: the second compiles only its own features programs;
+    a size with another canvas compiles the init and step programs again."""
+    config = TrackerConfig(n_particles=16, chunk=4, grid=8, saliency_grid=6, long_side=32)
+    params = TrackerParams()
+    runs = {}
+    for hw in [(90, 122), (92, 126), (150, 122)]:
+        c = synthetic_clip(seed=1, n_frames=6, height=hw[0], width=hw[1], occlusion=None)
+        with count_compilations() as n:
+            _, info = tracker.track(jax.random.key(0), config, params, c.frames, c.boxes[0])
+            jax.block_until_ready(info.box)
+        runs[hw] = n["compiles"]
+    assert kernel.canvas(config, (90, 122)) == kernel.canvas(config, (92, 126)) != kernel.canvas(config, (150, 122))
+    # Each new size compiles its frame staging and features programs; one with a new canvas compiles
+    # the two programs of init and the scan besides (the second size uses the first size's).
+    assert runs[(150, 122)] == runs[(92, 126)] + 2, runs
+    assert runs[(90, 122)] > runs[(150, 122)], runs  # and the first run compiled the process's one-time programs
