@@ -43,10 +43,26 @@ def test_canvas_covers_the_maps_and_nearby_sizes_share_it():
         (mh, mw), (sh, sw) = kernel.map_shapes(config, hw)
         assert (mh, mw) == hw  # full keeps its colour maps at the frame's resolution
         assert (sh, sw) == working_shape(*hw, config.long_side)
-        assert hc >= mh and wc >= mw and hs >= sh and ws >= sw and hs == ws
+        assert hc >= mh and wc >= mw and hs >= sh and ws >= sw
     assert kernel.canvas(config, (352, 624)) == kernel.canvas(config, (360, 640)) == kernel.canvas(config, (384, 640))
-    assert kernel.canvas(config, (360, 640)) == ((384, 640), (128, 128))
+    assert kernel.canvas(config, (360, 640)) == ((384, 640), (77, 128))  # 640x384's own maps: the bucket's largest
     assert kernel.canvas(config, (360, 640)) != kernel.canvas(config, (480, 640))
+
+
+@pytest.mark.parametrize("name", ["full", "cells"])
+def test_every_frame_of_a_bucket_fits_its_canvas(name):
+    """The canvas of a bucket (frames whose sides round to the same canvas_side) is the largest map
+    of any of its frames: each fits, and some frame fills each side."""
+    config = CONFIGS[name][0]
+    for hb, wb in [(64, 80), (384, 640), (768, 1280), (40, 2048)]:
+        hs = [n for n in range(1, hb + 1) if kernel.canvas_side(n) == hb]
+        ws = [n for n in range(1, wb + 1) if kernel.canvas_side(n) == wb]
+        canvases = {kernel.canvas(config, (h, w)) for h in hs for w in ws[::7] + [ws[-1]]}
+        assert len(canvases) == 1
+        (hc, wc), (hsal, wsal) = canvases.pop()
+        shapes = [kernel.map_shapes(config, (h, w)) for h in hs for w in ws]
+        assert max(c[0] for c, _ in shapes) == hc and max(c[1] for c, _ in shapes) == wc
+        assert max(s[0] for _, s in shapes) == hsal and max(s[1] for _, s in shapes) == wsal
 
 
 def test_map_geometry_is_the_static_one():

@@ -87,6 +87,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 from jax.typing import ArrayLike
 
@@ -170,15 +171,36 @@ def map_shapes(config: TrackerConfig, frame_hw: tuple[int, int]) -> tuple[tuple[
 
 
 def canvas(config: TrackerConfig, frame_hw: tuple[int, int]) -> tuple[tuple[int, int], tuple[int, int]]:
-    """The canvases of ``(H, W)`` frames' maps, ``((Hc', Wc'), (s, s))``: each side of the
-    colour-resolution maps rounded up by :func:`canvas_side`, and one square for the saliency
-    maps (``s = min(long_side, canvas_side(max(h, w)))``: every frame larger than
-    ``long_side`` shares it). Frames whose canvases agree share their compiled ``init`` and
-    ``step``: at the default ``long_side`` 128, e.g. 624x352, 640x360 and 640x384 do."""
-    (hc, wc), (h, w) = map_shapes(config, frame_hw)
-    s = min(config.long_side, canvas_side(max(h, w)))
-    s = max(s, h, w)
-    return (canvas_side(hc), canvas_side(wc)), (s, s)
+    """The canvases of ``(H, W)`` frames' maps, ``((Hc', Wc'), (h', w'))``: the frames whose sides
+    round up to the same :func:`canvas_side` form a bucket, and each canvas is the largest map of
+    its kind (colour resolution, working size) that any frame of the bucket has, so that every
+    frame of the bucket fits. Frames of one bucket share their compiled ``init`` and ``step``:
+    e.g. 624x352, 640x360 and 640x384 (colour 384x640, saliency 77x128 at the default
+    ``long_side``)."""
+    height, width = int(frame_hw[0]), int(frame_hw[1])
+    return _canvases(config.long_side, config.color_long_side, canvas_side(height), canvas_side(width))
+
+
+def _bucket(side: int) -> np.ndarray:
+    """The map sides ``n`` with ``canvas_side(n) == side``."""
+    lo = side
+    while lo > 1 and canvas_side(lo - 1) == side:
+        lo -= 1
+    return np.arange(lo, side + 1)
+
+
+@functools.lru_cache(maxsize=1024)
+def _canvases(long_side: int, color_long_side: int, hb: int, wb: int):
+    ceil = lambda a, b: -(-a // b)
+    hs = _bucket(hb)
+    col, sal = [0, 0], [0, 0]
+    for w in _bucket(wb):  # every frame (h, w) of the bucket, a column of heights at a time
+        long = np.maximum(hs, w)
+        for out, k in ((sal, np.maximum(1, ceil(long, long_side))),
+                       (col, np.maximum(1, ceil(long, color_long_side)) if color_long_side > 0 else np.ones_like(hs))):
+            out[0] = max(out[0], int(ceil(hs, k).max()))
+            out[1] = max(out[1], int(ceil(w, k).max()))
+    return (col[0], col[1]), (sal[0], sal[1])
 
 
 def crop(config: TrackerConfig, frame_hw: tuple[int, int], features: Features) -> Features:

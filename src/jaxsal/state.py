@@ -50,9 +50,10 @@ class Features(NamedTuple):
     """Frame-only features (no dependence on ``TrackerParams`` except ``pft_sigma``).
 
     Every map lies in the top-left corner of a *canvas* at least its size
-    (:func:`jaxsal.kernel.canvas`: sizes rounded up a quarter octave, so that frames of
-    nearby sizes give arrays of one shape and share the compiled ``init`` / ``step``);
-    the rest of the canvas is 0 and is never read. ``frame_hw`` says where the maps end.
+    (:func:`jaxsal.kernel.canvas`: frame sides rounded up a quarter octave form buckets,
+    and a bucket's canvases hold the maps of any of its frames, so that frames of nearby
+    sizes give arrays of one shape and share the compiled ``init`` / ``step``); the rest
+    of the canvas is 0 and is never read. ``frame_hw`` says where the maps end.
 
     Attributes:
       bins: ``(Hc', Wc')`` canvas of the ``(Hc, Wc)`` HSI bin map (``Hc = H`` unless
