@@ -59,7 +59,7 @@ def setup(mode: str, seq, frames) -> Scan:
     key = jax.random.key(0)
     state, _ = tracker._init_program(cfg, hw, None, jax.random.fold_in(key, 0), prm, jnp.asarray(frames[0]),
                                      jnp.asarray(seq.init_box, jnp.float32), jnp.asarray(frames[1]))
-    feats = [tracker._chunk_features(cfg, hw, None, prm, state, jnp.asarray(frames[1 + CHUNK * i:1 + CHUNK * (i + 1)]))
+    feats = [tracker._chunk_features(cfg, hw, None, prm, state.prev_intensity, jnp.asarray(frames[1 + CHUNK * i:1 + CHUNK * (i + 1)]))
              for i in range(CHUNKS)]
     keys = [tracker.frame_keys(key, 1 + CHUNK * i, CHUNK) for i in range(CHUNKS)]
     return Scan(kernel.build(cfg, hw), prm, state, feats, keys, jnp.ones(CHUNK, bool))

@@ -5,7 +5,8 @@
 ``_chunk_features`` and ``_chunk_scan``: frame 0's features; the models and the
 cloud; a chunk's features; the particle step under ``lax.scan``; since the
 canvases the second and fourth are compiled per canvas, not per frame size,
-which experiments/compile_new_size.py measures). Each child process below starts fresh,
+which experiments/compile_new_size.py measures, and one target's ``track``
+takes frame 0's features from the chunks' program instead of the first). Each child process below starts fresh,
 with JAX's persistent compilation cache off, on DragonBaby's 640x360 frames,
 ``full`` at N = 256 and the small-loop XLA flag the ``jaxsal`` command sets,
 and measures:
@@ -93,12 +94,12 @@ def _setup(n_frames: int = 34, config_overrides: dict | None = None, shapes: boo
     out = dict(frames=frames, cfg=cfg, prm=prm, hw=hw, key=key, k0=k0, box=box, f0=f0, f1=f1, chunk=chunk, valid=valid)
     out["args"] = {"first": lambda: (cfg, hw, None, prm, f0, f1),
                    "init": lambda feats0: (cfg, None, k0, prm, feats0, box),
-                   "features": lambda state: (cfg, hw, None, prm, state, chunk),
+                   "features": lambda state: (cfg, hw, None, prm, state.prev_intensity, chunk),
                    "scan": lambda state, feats: (cfg, None, key, jnp.uint32(1), prm, state, feats, valid)}
     if shapes:  # (tracing them here fills JAX's tracing cache: child_programs traces itself, to time it)
         feats0 = jax.eval_shape(lambda: tracker._first_features(cfg, hw, None, prm, f0, f1))
         state, _ = jax.eval_shape(lambda f: tracker._init_state(cfg, None, k0, prm, f, box), feats0)
-        feats = jax.eval_shape(lambda s: tracker._chunk_features(cfg, hw, None, prm, s, chunk), state)
+        feats = jax.eval_shape(lambda s: tracker._chunk_features(cfg, hw, None, prm, s.prev_intensity, chunk), state)
         out["jobs"] = [("first", tracker._first_features, out["args"]["first"]()),
                        ("init", tracker._init_state, out["args"]["init"](feats0)),
                        ("features", tracker._chunk_features, out["args"]["features"](state)),
@@ -223,7 +224,7 @@ def child_flag() -> dict:
         for i in range(3):
             ch = jax.numpy.asarray(s["frames"][1 + 32 * i:33 + 32 * i])
             t = time.perf_counter()
-            f = cf(s["prm"], st, ch)
+            f = cf(s["prm"], st.prev_intensity, ch)
             st, info = cs(s["key"], jax.numpy.uint32(1 + 32 * i), s["prm"], st, f, jax.numpy.ones(32, bool))
             jax.block_until_ready(info)
             times.append((time.perf_counter() - t) / 32)

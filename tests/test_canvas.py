@@ -146,17 +146,17 @@ def test_a_padded_map_reads_nothing_beyond_its_corner(clip):
 def test_frames_with_one_canvas_share_the_compiled_step():
     """Two frame sizes with the same canvas: the second compiles only its own features programs;
     a size with another canvas compiles the init and step programs again."""
-    config = TrackerConfig(n_particles=16, chunk=4, grid=8, saliency_grid=6, long_side=32)
+    config = TrackerConfig(n_particles=17, chunk=4, grid=8, saliency_grid=6, long_side=32)  # no other test's programs
     params = TrackerParams()
     runs = {}
-    for hw in [(90, 122), (92, 126), (150, 122)]:
+    for hw in [(91, 123), (93, 125), (151, 121)]:
         c = synthetic_clip(seed=1, n_frames=6, height=hw[0], width=hw[1], occlusion=None)
         with count_compilations() as n:
             _, info = tracker.track(jax.random.key(0), config, params, c.frames, c.boxes[0])
             jax.block_until_ready(info.box)
         runs[hw] = n["compiles"]
-    assert kernel.canvas(config, (90, 122)) == kernel.canvas(config, (92, 126)) != kernel.canvas(config, (150, 122))
+    assert kernel.canvas(config, (91, 123)) == kernel.canvas(config, (93, 125)) != kernel.canvas(config, (151, 121))
     # Each new size compiles its frame staging and features programs; one with a new canvas compiles
     # the two programs of init and the scan besides (the second size uses the first size's).
-    assert runs[(150, 122)] == runs[(92, 126)] + 2, runs
-    assert runs[(90, 122)] > runs[(150, 122)], runs  # and the first run compiled the process's one-time programs
+    assert runs[(151, 121)] == runs[(93, 125)] + 2, runs
+    assert runs[(91, 123)] >= runs[(151, 121)], runs

@@ -157,19 +157,39 @@ def _init_state(config, batch, key, params, feats, box):
     return one(key, params, feats, box)
 
 
+@functools.partial(jax.jit, static_argnames=("config", "batch", "index"))
+def _init_at(config, batch, index, key, params, feats, box):
+    """``_init_state`` on frame ``index`` of a chunk's features (the slice inside the program)."""
+    return _init_state(config, batch, key, params, jax.tree_util.tree_map(lambda a: a[index], feats), box)
+
+
 def _init_program(config, frame_hw, batch, key, params, frame, box, next_frame):
-    """Frame 0: its features, then ``init``, two compiled programs dispatched back to back."""
+    """Frame 0: its features, then ``init``, two compiled programs dispatched back to back.
+
+    One target, one setting and chunks of at least 2: frame 0's features come from the chunks'
+    own features program, on the chunk ``[frame 1, frame 0, frame 0, ...]`` (frame 0's motion is then
+    ``|I_0 - I_1|``, eq. 6's, as ``init`` documents; without a frame 1, ``[frame 0, frame 0, ...]``:
+    no motion), so a new frame size compiles one features program, not two."""
+    c = config.chunk
+    if batch is None and c >= 2:
+        f0 = np.asarray(frame)
+        f1 = f0 if next_frame is None else np.asarray(next_frame)
+        chunk = np.concatenate([f1[None], np.broadcast_to(f0, (c - 1, *f0.shape))])
+        _, (h, w) = kernel.canvas(config, frame_hw)
+        feats = _chunk_features(config, frame_hw, batch, params, np.zeros((h, w), np.float32), chunk)
+        return _init_at(config, batch, 1, key, params, feats, box)
     feats = _first_features(config, frame_hw, batch, params, frame, next_frame)
     return _init_state(config, batch, key, params, feats, box)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "frame_hw", "batch"))
-def _chunk_features(config, frame_hw, batch, params, state, frames):
-    """The frame features of a chunk (per setting with ``batch="params"``: they depend on ``pft_sigma``)."""
+def _chunk_features(config, frame_hw, batch, params, prev, frames):
+    """The frame features of a chunk (per setting with ``batch="params"``: they depend on ``pft_sigma``),
+    motion against ``prev`` (the state's ``prev_intensity``)."""
     k = kernel.build(config, frame_hw)
     if batch == "params":
-        return jax.vmap(lambda p, s: k.features(p, frames, s.prev_intensity))(params, state)
-    prev = state.prev_intensity[0] if batch == "targets" else state.prev_intensity  # the targets share the frames
+        return jax.vmap(lambda p, q: k.features(p, frames, q))(params, prev)
+    prev = prev[0] if batch == "targets" else prev  # the targets share the frames
     return k.features(params, frames, prev)
 
 
@@ -193,7 +213,7 @@ def _chunk_program(config, frame_hw, batch, key, start, params, state, frames, v
     (no host sync between them), as :class:`jaxsal.Tracker` does: XLA:CPU ran the two fused into one
     program ~1.2x slower per frame (DragonBaby, ``full``: 365 against 429 FPS in alternating calls,
     boxes bit for bit the same)."""
-    feats = _chunk_features(config, frame_hw, batch, params, state, frames)
+    feats = _chunk_features(config, frame_hw, batch, params, state.prev_intensity, frames)
     return _chunk_scan(config, batch, key, start, params, state, feats, valid)
 
 
