@@ -318,3 +318,24 @@ def test_screen_top_descends_from_the_best_of_a_pool_and_resumes(setup, tmp_path
     sig = lambda its: [(it.step, it.start, it.values, it.mean_auc, it.cost, it.source) for it in its]  # noqa: E731
     assert sig(more.iterates[: len(res.iterates)]) == sig(res.iterates)
     assert sum(it.source == "screen" for it in more.iterates) == N_STARTS + 3
+
+
+def test_gradient_program_is_shared_by_the_frame_sizes_of_a_canvas(setup):
+    """Two sequences of different sizes on one canvas (kernel.canvas) run one compiled gradient program
+    (the program reads the features, not the frames), with the results a program of their own gives."""
+    from jaxsal import kernel
+
+    config, base, _ = setup
+    a = synthetic.synthetic_clip(seed=5, n_frames=T, height=45, width=61, occlusion=None)
+    b = synthetic.synthetic_clip(seed=6, n_frames=T, height=47, width=63, occlusion=None)
+    assert kernel.canvas(config, (45, 61)) == kernel.canvas(config, (47, 63))
+    u = transforms.encode(NAMES, np.array([float(getattr(base, n)) for n in NAMES], np.float32))[None]
+    shared = sweep.Programs()
+    ga = descent.value_and_grad(jax.random.key(0), config, base, NAMES, a.frames, a.boxes, u, programs=shared)
+    n = shared.stats.programs
+    gb = descent.value_and_grad(jax.random.key(0), config, base, NAMES, b.frames, b.boxes, u, programs=shared)
+    assert shared.stats.programs == n + 1  # b's features program only
+    own = descent.value_and_grad(jax.random.key(0), config, base, NAMES, b.frames, b.boxes, u, programs=sweep.Programs())
+    for x, y in ((gb.loss, own.loss), (gb.boxes, own.boxes), (gb.grad, own.grad)):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(ga.boxes, gb.boxes)

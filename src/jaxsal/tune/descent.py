@@ -84,7 +84,7 @@ import optax
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from jaxsal import metrics
+from jaxsal import kernel, metrics
 from jaxsal.config import TrackerConfig
 from jaxsal.io import DataError, atomic_write_text
 from jaxsal.params import TrackerParams, check_params, param_problems, stack_params
@@ -381,6 +381,8 @@ def value_and_grad(key: jax.Array, config: TrackerConfig, base: TrackerParams, n
     prob = loss_mod.problem(frames, np.asarray(groundtruth, np.float32), -(-t // PAD) * PAD)
     rep, shard = NamedSharding(mesh, P()), NamedSharding(mesh, P(AXIS))
     shape_key = (config, hw, prob.frames.shape[0], s_pad, mesh, names, float(distance_weight))
+    # the gradient program reads the features, not the frames: one program per canvas, not per frame size
+    grad_key = (config, kernel.canvas(config, hw), *shape_key[2:])
     prob_d = loss_mod.Problem(*(put(a, rep) for a in prob))
     base_d = jax.tree_util.tree_map(lambda a: put(a, rep), base)
     if features is None:
@@ -388,8 +390,8 @@ def value_and_grad(key: jax.Array, config: TrackerConfig, base: TrackerParams, n
         features = fprog(base_d, prob_d.frames)
     upad = np.concatenate([u, np.repeat(u[:1], s_pad - n_start, axis=0)])
     key_data = np.asarray(jax.random.key_data(key))
-    args = (put(upad, shard), put(key_data, rep), base_d, features, prob_d)
-    gprog = programs.get("tune-gradient", shape_key, lambda: jax.jit(functools.partial(_grad_blocks, fwd, mesh),
+    args = (put(upad, shard), put(key_data, rep), base_d, features, prob_d._replace(frames=None))
+    gprog = programs.get("tune-gradient", grad_key, lambda: jax.jit(functools.partial(_grad_blocks, fwd, mesh),
                                                                      out_shardings=(shard, shard, shard)), args)
     value, boxes, grad = (fetch(a)[:n_start] for a in gprog(*args))
     return Gradients(value, boxes[:, :t], grad, features)

@@ -144,7 +144,9 @@ class Problem(NamedTuple):
     """One sequence as the gradient program takes it.
 
     Attributes:
-      frames: ``(T, H, W, 3)`` uint8 RGB (padded frames repeat the last one).
+      frames: ``(T, H, W, 3)`` uint8 RGB (padded frames repeat the last one); only the features
+        read them, so the gradient program may be given ``None`` here (it then depends on the
+        frames' canvas, :func:`jaxsal.kernel.canvas`, not on their size).
       groundtruth: ``(T, 4)`` float32 OTB ``(x, y, w, h)``; row 0 is the start box.
       valid: ``(T,)`` bool, ``False`` on padding frames (no step, no loss).
     """
@@ -292,7 +294,7 @@ def _boxes(k: kernel.Kernel, remat: bool, key_data: jax.Array, params: TrackerPa
     params = _hold(k.config, params)
     first, rest = feats
     state = k.init(jax.random.fold_in(key, 0), params, first, prob.groundtruth[0])
-    n = prob.frames.shape[0] - 1
+    n = prob.groundtruth.shape[0] - 1
     keys = frame_keys(key, 1, n)
 
     def body(s, inp):
