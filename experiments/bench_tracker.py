@@ -114,8 +114,10 @@ def stats(ts) -> dict:
 # =============================================================== the public kernel
 @functools.cache
 def programs(cfg: TrackerConfig, hw: tuple[int, int]):
-    """``kernel.build(cfg, hw)`` and its jitted ``features``, ``init``, ``step``, ``intensity``, ``scan``."""
-    k = kernel.build(cfg, hw)
+    """``kernel.build(cfg, hw, pad=False)`` and its jitted ``features``, ``init``, ``step``, ``intensity``, ``scan``:
+    maps of exactly the frame's size, which the NumPy reference reads (the default canvases give the same
+    results and cost, experiments/ab_canvas.md; ``track`` below runs on them)."""
+    k = kernel.build(cfg, hw, pad=False)
     return k, jax.jit(k.features), jax.jit(k.init), jax.jit(k.step), jax.jit(k.intensity), jax.jit(k.scan)
 
 

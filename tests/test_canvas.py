@@ -160,3 +160,32 @@ def test_frames_with_one_canvas_share_the_compiled_step():
     # the two programs of init and the scan besides (the second size uses the first size's).
     assert runs[(151, 121)] == runs[(93, 125)] + 2, runs
     assert runs[(91, 123)] >= runs[(151, 121)], runs
+
+
+def test_hand_made_features_and_a_state_of_another_size(clip):
+    """Features made by hand without frame_hw (exact maps, full-resolution colour) step as before; a
+    state's canvas prev_intensity feeds saliency_maps; features of a size whose maps fit neither the
+    kernel's working map nor its canvas say so."""
+    from jaxsal import saliency
+
+    config, params = CONFIGS["full"]
+    params = params.as_arrays()
+    hw = clip.frames.shape[1:3]
+    feats, state, info = _run(config, params, clip.frames, clip.boxes[0], pad=False)
+    bare = feats._replace(frame_hw=None)
+    k = kernel.build(config, hw, pad=False)
+    first = jax.tree_util.tree_map(lambda a: a[0], bare)
+    s0 = jax.jit(k.init)(jax.random.key(0), params, first, jnp.asarray(clip.boxes[0], jnp.float32))
+    keys = tracker.frame_keys(jax.random.key(1), 1, clip.frames.shape[0] - 1)
+    _, info2 = jax.jit(k.scan)(keys, params, s0, jax.tree_util.tree_map(lambda a: a[1:], bare))
+    np.testing.assert_array_equal(info2.box, info.box)
+    padded = kernel.build(config, hw)
+    canvas_state = _run(config, params, clip.frames, clip.boxes[0], pad=True)[1]
+    maps, _ = saliency.saliency_maps(clip.frames[-1:], canvas_state.prev_intensity, long_side=config.long_side)
+    want, _ = saliency.saliency_maps(clip.frames[-1:], state.prev_intensity, long_side=config.long_side)
+    np.testing.assert_array_equal(maps.fused, want.fused)
+    big = synthetic_clip(seed=1, n_frames=2, height=300, width=400, occlusion=None).frames
+    with pytest.raises(ValueError, match="prev_intensity of shape"):
+        padded.features(params, clip.frames[:1], jnp.zeros((150, 200)))
+    with pytest.raises(ValueError, match="frames of 300x400 given to a kernel built for"):
+        padded.features(params, big[:1])

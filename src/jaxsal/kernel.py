@@ -13,8 +13,11 @@ every float parameter. The checked convenience wrappers
   saliency maps (eqs. 6-8). Motion of frame ``t`` is taken against frame
   ``t - 1``, of the first against ``prev_intensity`` (none when ``None``). They
   depend on the parameters only through :data:`jaxsal.params.FEATURE_PARAMS`.
-* ``intensity(frame) -> (h, w)``: a frame's working-size intensity, the motion
-  reference of the frame after it (``init`` takes frame 0's motion from
+  The maps lie on canvases (:func:`canvas`) and the features carry the frame's
+  size as data (``Features.frame_hw``), so ``init``, ``step`` and ``scan`` compile
+  once for every frame size of a bucket (:func:`crop` cuts the maps back).
+* ``intensity(frame) -> (h', w')``: a frame's working-size intensity on its canvas,
+  the motion reference of the frame after it (``init`` takes frame 0's motion from
   ``|I_1 - I_0|`` when frame 1 is known).
 * ``init(key, params, features, box) -> TrackerState``: target models from the
   OTB ``(x, y, w, h)`` box (1-based) on one frame's features, particles around it (§3 (1)).
@@ -104,7 +107,8 @@ __all__ = ["Kernel", "build", "canvas", "canvas_side", "map_shapes", "crop", "bi
 
 
 class Kernel(NamedTuple):
-    """The pure functions of one tracker for frames of one size (see the module docstring)."""
+    """The pure functions of one tracker for frames of one size (``features``, ``intensity``) and of
+    every size of its bucket (``init``, ``step``, ``scan``; see the module docstring)."""
 
     config: TrackerConfig
     frame_hw: tuple[int, int] | None
@@ -260,7 +264,12 @@ def _features(config: TrackerConfig, frame_hw, pad: bool, params: TrackerParams,
     color_hw, sal_hw = _shapes(config, frame_hw, pad, frames.shape[1:3])
     h, w = working_shape(frame_hw[0], frame_hw[1], config.long_side)
     if prev_intensity is not None:  # the last frame's features.intensity (a canvas) or the map itself
-        prev_intensity = jnp.asarray(prev_intensity)[..., :h, :w]
+        prev_intensity = jnp.asarray(prev_intensity)
+        if tuple(prev_intensity.shape[-2:]) not in ((h, w), tuple(sal_hw)):
+            raise ValueError(f"prev_intensity of shape {tuple(prev_intensity.shape[-2:])} is neither the {h}x{w} working "
+                             f"map of {frame_hw[0]}x{frame_hw[1]} frames nor its {sal_hw[0]}x{sal_hw[1]} canvas "
+                             "(a state from frames of another size?)")
+        prev_intensity = prev_intensity[..., :h, :w]
     bins, ori, mag, gray = jax.vmap(functools.partial(_color_maps, config))(frames)
     comps, inten = saliency_components(frames, prev_intensity, params.pft_sigma, config.long_side)
     on = lambda x, hw: None if x is None else _on_canvas(x, hw)
@@ -308,16 +317,21 @@ def _learn(config, params, maps, svm_state, box, learn, n_iter, feats: appearanc
     return jax.tree_util.tree_map(lambda a, b: jnp.where(jnp.any(mask), a, b), new, svm_state)
 
 
-def _frame_hw(features: Features):
-    if features.frame_hw is None:
-        raise ValueError("features without frame_hw: make them with the kernel's features")
-    return features.frame_hw
+def _frame_hw(config: TrackerConfig, features: Features):
+    """The frame's ``(H, W)``: ``features.frame_hw``, or for features made without it (by hand, exact-size
+    maps) the bin map's shape, which is the frame's when the colour maps are at full resolution."""
+    if features.frame_hw is not None:
+        return features.frame_hw
+    if config.color_long_side > 0:
+        raise ValueError("features without frame_hw and colour maps below full resolution (color_long_side > 0): "
+                         "the frame's size is unknown; make them with the kernel's features")
+    return jnp.asarray(features.bins.shape[-2:], jnp.int32)
 
 
 def _init(config: TrackerConfig, key: jax.Array, params: TrackerParams, features: Features, box: ArrayLike) -> TrackerState:
     box_c = xywh_to_cxcywh(box)
-    frame_hw = _frame_hw(features)
-    maps = appearance.frame_maps(config, params, features)
+    frame_hw = _frame_hw(config, features)
+    maps = appearance.frame_maps(config, params, features, frame_hw)
     models = appearance.initial_template(config, params, maps, appearance.initial_models(config, maps, box_c), box_c)
     x0 = jnp.broadcast_to(particle.states_from_boxes(box_c), (config.n_particles, 4))
     x = particle.propagate(
@@ -361,9 +375,9 @@ def _confidence(config: TrackerConfig, params: TrackerParams, est: appearance.Sc
 
 def _step(config: TrackerConfig, key: jax.Array, params: TrackerParams, state: TrackerState, features: Features):
     k_dyn, k_res = jax.random.split(key)
-    frame_hw = _frame_hw(features)
+    frame_hw = _frame_hw(config, features)
     height, width = frame_hw[0], frame_hw[1]
-    maps = appearance.frame_maps(config, params, features)
+    maps = appearance.frame_maps(config, params, features, frame_hw)
 
     # (2) eq. 2 dynamics
     x = particle.propagate(

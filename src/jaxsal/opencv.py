@@ -20,7 +20,8 @@ frame, and the first ``update`` initialises on it with the new frame as
 eq. 6's "next frame" (as :func:`jaxsal.track` does) before tracking the new
 frame. Parameters are checked once, in the constructor; the compiled
 programs (:class:`Programs`: a frame's features, initialisation, one step)
-are built once per frame size and process and shared by every
+are built once per frame size and process (initialisation and step once per
+bucket of sizes, :func:`jaxsal.kernel.canvas`) and shared by every
 :class:`Tracker` of the same configuration (BGR or RGB, any seed, any
 parameter values: those are traced), so ``init`` on frames of a new size
 compiles once and frames of a size seen before compile nothing.

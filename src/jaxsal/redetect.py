@@ -79,7 +79,7 @@ def candidate_boxes(saliency: jax.Array, k: int, factor: int, size: jax.Array,
     Args:
       saliency: ``(h, w)`` fused map at the working size.
       k: number of candidates (static).
-      factor: working-size downsampling factor (frame pixel = ``factor`` x map pixel).
+      factor: working-size downsampling factor (frame pixel = ``factor`` x map pixel; may be traced).
       size: ``(2,)`` width and height to give every candidate (the current estimate's).
       valid_hw: ``(2,)`` ``(h, w)`` of the map's valid top-left region when it lies on a
         larger canvas (:class:`jaxsal.state.Features`); ``None``: the whole map.

@@ -279,7 +279,9 @@ def saliency_maps(
 
     Args:
       frames: ``(T, H, W, 3)`` RGB frames, ``uint8`` or float in ``[0, 1]``.
-      prev_intensity: ``(h, w)`` working-size intensity of the frame before, or ``None``.
+      prev_intensity: ``(h, w)`` working-size intensity of the frame before, or ``None``
+        (a larger map, e.g. a tracker state's ``prev_intensity`` on its canvas, is cut to
+        its top-left ``(h, w)``).
       weights: ``(w_c, w_I, w_M)`` of eq. 9.
       sigma: PFT smoothing in working-size pixels.
       long_side: working size (static).
@@ -296,6 +298,9 @@ def saliency_maps(
     shape = working_shape(frames.shape[1], frames.shape[2], long_side)
     if prev_intensity is not None:
         prev_intensity = jnp.asarray(prev_intensity, jnp.float32)
+        if prev_intensity.ndim == 2 and prev_intensity.shape != shape and all(
+                p >= s for p, s in zip(prev_intensity.shape, shape, strict=True)):
+            prev_intensity = prev_intensity[: shape[0], : shape[1]]  # a tracker state's map on its canvas
         if prev_intensity.shape != shape:
             raise ValueError(f"prev_intensity must have the working shape {shape}, got {prev_intensity.shape}")
     return _batch(frames, prev_intensity, _check_weights(weights), jnp.asarray(sigma, jnp.float32), long_side)

@@ -29,7 +29,8 @@ class TrackerState(NamedTuple):
       log_weights: ``(N,)`` normalised log-weights.
       models: the target (and background) :class:`Models`.
       box: ``(4,)`` last estimate ``(cx, cy, w, h)``.
-      prev_intensity: ``(h, w)`` working-size intensity of the last frame (motion).
+      prev_intensity: ``(h', w')`` working-size intensity of the last frame (motion), on its
+        canvas (:class:`Features`; :func:`jaxsal.kernel.crop` sizes, or ``[:h, :w]``).
       confidence: ``()`` confidence of the last frame.
       svm: :class:`jaxsal.svm.SVMState` of the ASVM, or ``None`` without one.
       t: ``()`` int32 frame index of the last frame seen.
@@ -68,8 +69,8 @@ class Features(NamedTuple):
         scale filter, or ``None`` without both (``cf_size == dsst_scales == 0``).
       frame_hw: ``(2,)`` int32 ``(H, W)`` of the frame, from which the step derives the
         maps' true sizes and scales (traced: it is data, not shape). ``None`` (features
-        built by hand) means maps of exactly their frame's size, which the step then
-        needs statically (:func:`jaxsal.appearance.frame_maps`).
+        built by hand): maps of exactly the frame's size, whose size the step then takes
+        from ``bins`` (full-resolution colour maps only, ``color_long_side <= 0``).
     """
 
     bins: jax.Array

@@ -163,18 +163,19 @@ def _init_at(config, batch, index, key, params, feats, box):
     return _init_state(config, batch, key, params, jax.tree_util.tree_map(lambda a: a[index], feats), box)
 
 
-def _init_program(config, frame_hw, batch, key, params, frame, box, next_frame):
+def _init_program(config, frame_hw, batch, key, params, frame, box, next_frame, *, via_chunk=False):
     """Frame 0: its features, then ``init``, two compiled programs dispatched back to back.
 
-    One target, one setting and chunks of at least 2: frame 0's features come from the chunks'
-    own features program, on the chunk ``[frame 1, frame 0, frame 0, ...]`` (frame 0's motion is then
-    ``|I_0 - I_1|``, eq. 6's, as ``init`` documents; without a frame 1, ``[frame 0, frame 0, ...]``:
-    no motion), so a new frame size compiles one features program, not two."""
+    ``via_chunk`` (``track``'s one target, one setting, chunks of at least 2, NumPy frames of one
+    dtype): frame 0's features come from the chunks' own features program, on the chunk
+    ``[frame 1, frame 0, frame 0, ...]`` (frame 0's motion is then ``|I_0 - I_1|``, eq. 6's, as
+    ``init`` documents; without a frame 1, ``[frame 0, frame 0, ...]``: no motion), so a new frame
+    size compiles one features program, not two."""
     c = config.chunk
-    if batch is None and c >= 2:
+    if via_chunk and batch is None and c >= 2 and (next_frame is None or next_frame.dtype == frame.dtype):
         f0 = np.asarray(frame)
         f1 = f0 if next_frame is None else np.asarray(next_frame)
-        chunk = np.concatenate([f1[None], np.broadcast_to(f0, (c - 1, *f0.shape))])
+        chunk, _ = _pad(np.stack([f1, f0]), c)  # as large as any chunk the scan takes
         _, (h, w) = kernel.canvas(config, frame_hw)
         feats = _chunk_features(config, frame_hw, batch, params, np.zeros((h, w), np.float32), chunk)
         return _init_at(config, batch, 1, key, params, feats, box)
@@ -377,11 +378,11 @@ def track_chunks(
     axis = 0 if mode is None else 1
     upcoming = next(chunks, None) if head.shape[0] == 1 else None  # frame 1 for frame 0's motion
     nxt = head[1] if head.shape[0] > 1 else (None if upcoming is None else upcoming[0])
-    nxt = None if nxt is None else jnp.asarray(nxt)
     # frame t's key is fold_in(key_k, t); target k's key_k is fold_in(key, k)
     base = target_keys(key, boxes.shape[0]) if multi else key
     k0 = jax.vmap(lambda k: jax.random.fold_in(k, 0))(base) if multi else jax.random.fold_in(key, 0)
-    state, info0 = _init_program(config, frame_hw, mode, k0, params, jnp.asarray(head[0]), jnp.asarray(boxes, jnp.float32), nxt)
+    state, info0 = _init_program(config, frame_hw, mode, k0, params, head[0], jnp.asarray(boxes, jnp.float32), nxt,
+                                 via_chunk=True)
     pending = (0, head[:1], info0, 1)
 
     def rest():

@@ -27,8 +27,9 @@ next image; the reply is the tracked region with a ``confidence`` property.
   per object of ``initialize``, and an object that a ``frame`` request adds
   starts on that frame (VOTS stacks track several objects; VOT's classic
   stacks send one).
-* The tracker compiles once per frame size (a session re-initialised on
-  frames of a size seen before compiles nothing); the first ``frame`` of a
+* The tracker compiles once per frame size (its step once per bucket of sizes,
+  :func:`jaxsal.kernel.canvas`; a session re-initialised on frames of a size
+  seen before compiles nothing); the first ``frame`` of a
   session also initialises (eq. 6's motion needs the next frame), so its
   reply takes longer.
 * Nothing but the protocol may go to stdout in stdio mode: :func:`serve`
