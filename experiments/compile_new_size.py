@@ -146,9 +146,15 @@ def main() -> None:
     ]
     for i, r in enumerate(rows, 1):
         lines.append(f"| {i} | {r['size']} | {r['what']} | {r['wall_s']:.2f} | {r['compile_s']} |")
-    lines += ["", "A new frame size on a canvas the cache holds (rows 2 and 5) compiles only its features programs; "
-              "the init and step programs, most of the compile, come from the cache. A new canvas (rows 1 and 4) "
-              "or no persistent cache (row 6) compiles everything, as every new frame size did before the canvases."]
+    if args.source:
+        lines += ["", f"jaxsal imported from `{args.source}/src` (the checkout named above), not this tree: the "
+                  "rows read as that code behaves (before the canvases every new frame size compiles every "
+                  "program; only row 3, a size seen before, loads them)."]
+    else:
+        lines += ["", "A new frame size on a canvas the cache holds (rows 2 and 5) compiles only its features "
+                  "programs; the init and step programs, most of the compile, come from the cache. A new canvas "
+                  "(rows 1 and 4) or no persistent cache (row 6) compiles everything, as every new frame size did "
+                  "before the canvases (compile_new_size.before.md)."]
     (OUT / f"{stem}.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {OUT / stem}.md (jaxsal from {imported[1]})")
 
