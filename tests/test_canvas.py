@@ -1,6 +1,8 @@
 """Maps on canvases (kernel.canvas): the frame size is data to init / step, so frames of nearby sizes
 share their compiled programs, and the padded maps give exactly the results of unpadded ones."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -83,14 +85,21 @@ def clip():
     return synthetic_clip(seed=4, n_frames=9, height=90, width=122, occlusion=None, jump_at=5)
 
 
+@functools.cache
+def _programs(config, hw, pad):
+    """The kernel's jitted features / intensity / init / scan (shared by the tests: compiled once)."""
+    k = kernel.build(config, hw, pad=pad)
+    return k, jax.jit(k.features), jax.jit(k.intensity), jax.jit(k.init), jax.jit(k.scan)
+
+
 def _run(config, params, frames, box, pad):
-    k = kernel.build(config, frames.shape[1:3], pad=pad)
-    feats = jax.jit(k.features)(params, frames, k.intensity(frames[1]))
+    _, features, intensity, init, scan = _programs(config, frames.shape[1:3], pad)
+    feats = features(params, frames, intensity(frames[1]))
     first = jax.tree_util.tree_map(lambda a: a[0], feats)
     rest = jax.tree_util.tree_map(lambda a: a[1:], feats)
-    state = jax.jit(k.init)(jax.random.key(0), params, first, jnp.asarray(box, jnp.float32))
+    state = init(jax.random.key(0), params, first, jnp.asarray(box, jnp.float32))
     keys = tracker.frame_keys(jax.random.key(1), 1, frames.shape[0] - 1)
-    state, info = jax.jit(k.scan)(keys, params, state, rest)
+    state, info = scan(keys, params, state, rest)
     return feats, state, info
 
 
@@ -124,8 +133,8 @@ def test_a_padded_map_reads_nothing_beyond_its_corner(clip):
     """Garbage written into the canvas beyond the maps changes nothing: the step reads only the corners."""
     config, params = CONFIGS["full"]
     params = params.as_arrays()
-    k = kernel.build(config, clip.frames.shape[1:3])
-    feats = jax.jit(k.features)(params, clip.frames[:3])
+    _, features, _, init, scan = _programs(config, clip.frames.shape[1:3], True)
+    feats = features(params, clip.frames[:3])
     (hc, wc), (hs, ws) = kernel.map_shapes(config, clip.frames.shape[1:3])
 
     def spoil(f):
@@ -137,8 +146,8 @@ def test_a_padded_map_reads_nothing_beyond_its_corner(clip):
     for f in (feats, spoil(feats)):
         first = jax.tree_util.tree_map(lambda a: a[0], f)
         rest = jax.tree_util.tree_map(lambda a: a[1:], f)
-        state = jax.jit(k.init)(jax.random.key(0), params, first, jnp.asarray(clip.boxes[0], jnp.float32))
-        outs.append(jax.jit(k.scan)(jax.random.split(jax.random.key(1), 2), params, state, rest)[1])
+        state = init(jax.random.key(0), params, first, jnp.asarray(clip.boxes[0], jnp.float32))
+        outs.append(scan(jax.random.split(jax.random.key(1), 2), params, state, rest)[1])
     for got, want in zip(jax.tree_util.tree_leaves(outs[1]), jax.tree_util.tree_leaves(outs[0]), strict=True):
         np.testing.assert_array_equal(got, want)
 
@@ -173,13 +182,13 @@ def test_hand_made_features_and_a_state_of_another_size(clip):
     hw = clip.frames.shape[1:3]
     feats, state, info = _run(config, params, clip.frames, clip.boxes[0], pad=False)
     bare = feats._replace(frame_hw=None)
-    k = kernel.build(config, hw, pad=False)
+    _, _, _, init, scan = _programs(config, hw, False)
     first = jax.tree_util.tree_map(lambda a: a[0], bare)
-    s0 = jax.jit(k.init)(jax.random.key(0), params, first, jnp.asarray(clip.boxes[0], jnp.float32))
+    s0 = init(jax.random.key(0), params, first, jnp.asarray(clip.boxes[0], jnp.float32))
     keys = tracker.frame_keys(jax.random.key(1), 1, clip.frames.shape[0] - 1)
-    _, info2 = jax.jit(k.scan)(keys, params, s0, jax.tree_util.tree_map(lambda a: a[1:], bare))
+    _, info2 = scan(keys, params, s0, jax.tree_util.tree_map(lambda a: a[1:], bare))
     np.testing.assert_array_equal(info2.box, info.box)
-    padded = kernel.build(config, hw)
+    padded = _programs(config, hw, True)[0]
     canvas_state = _run(config, params, clip.frames, clip.boxes[0], pad=True)[1]
     maps, _ = saliency.saliency_maps(clip.frames[-1:], canvas_state.prev_intensity, long_side=config.long_side)
     want, _ = saliency.saliency_maps(clip.frames[-1:], state.prev_intensity, long_side=config.long_side)
