@@ -96,8 +96,8 @@ class Maps(NamedTuple):
     """One frame's maps: colour bins ``(Hc, Wc)``, saliency bins and the fused map ``(h, w)``,
     gradient orientation bins and magnitudes ``(Hc, Wc)`` (``None`` without the shape cue),
     the intensity ``(Hc, Wc)`` for the correlation template (``None`` without it), each in the
-    top-left corner of its canvas (:class:`jaxsal.state.Features`); the downsampling factors of the
-    colour and saliency maps (``int32``), their reciprocals (``float32``: a frame pixel ``x`` sits at
+    top-left corner of its canvas (:class:`jaxsal.state.Features`); the saliency map's downsampling
+    factor (``int32``), the reciprocals of both maps' factors (``float32``: a frame pixel ``x`` sits at
     ``x * scale`` in the map) and the maps' valid sizes ``(2,)`` ``int32``. All may be traced."""
 
     color_bins: jax.Array
@@ -106,7 +106,6 @@ class Maps(NamedTuple):
     orientation: jax.Array | None
     magnitude: jax.Array | None
     gray: jax.Array | None
-    color_factor: jax.Array
     saliency_factor: jax.Array
     color_scale: jax.Array
     saliency_scale: jax.Array
@@ -167,16 +166,12 @@ def map_geometry(config: TrackerConfig, frame_hw) -> tuple[jax.Array, jax.Array,
     return _ceil_div(hw, kc), kc, _ceil_div(hw, ks), ks
 
 
-def frame_maps(config: TrackerConfig, params: TrackerParams, feats: Features, frame_hw=None) -> Maps:
+def frame_maps(config: TrackerConfig, params: TrackerParams, feats: Features, frame_hw) -> Maps:
     """Fuse the saliency components with the params' weights (eq. 9) and bin them, once per frame.
 
-    The frame's size is ``feats.frame_hw`` (traced) or, for features without it (maps of exactly the
-    frame's size), ``frame_hw``."""
-    hw = feats.frame_hw if feats.frame_hw is not None else frame_hw
-    if hw is None:
-        raise ValueError("the features carry no frame_hw: pass the frame's (H, W)")
+    ``frame_hw``: the frame's ``(H, W)``, static or traced (the kernel passes ``feats.frame_hw``)."""
     fused = fuse(feats.saliency, jnp.stack([params.w_color, params.w_intensity, params.w_motion]))
-    color_hw, kc, saliency_hw, ks = map_geometry(config, hw)
+    color_hw, kc, saliency_hw, ks = map_geometry(config, frame_hw)
     # The reciprocals, written out: XLA turns a division by a constant into a multiply by its reciprocal
     # (so this is what ``box / k`` computed when ``k`` was static), never a division by a traced value.
     one = jnp.float32(1.0)
@@ -187,7 +182,6 @@ def frame_maps(config: TrackerConfig, params: TrackerParams, feats: Features, fr
         feats.orientation,
         feats.magnitude,
         feats.gray,
-        kc,
         ks,
         one / kc.astype(jnp.float32),
         one / ks.astype(jnp.float32),

@@ -165,12 +165,12 @@ def _valid(bin_map, valid_hw):
     return hw[0], hw[1], stride
 
 
-def _sample_indices(box: jax.Array, offsets: jax.Array, height, width, stride: int | None = None):
+def _sample_indices(box: jax.Array, offsets: jax.Array, height, width, stride: int):
     cx, cy, w, h = box[0], box[1], box[2], box[3]
     xs = jnp.floor(cx + w * offsets[:, 0]).astype(jnp.int32)
     ys = jnp.floor(cy + h * offsets[:, 1]).astype(jnp.int32)
     inside = (xs >= 0) & (xs < width) & (ys >= 0) & (ys < height)
-    flat = jnp.clip(ys, 0, height - 1) * (width if stride is None else stride) + jnp.clip(xs, 0, width - 1)
+    flat = jnp.clip(ys, 0, height - 1) * stride + jnp.clip(xs, 0, width - 1)
     return flat, inside
 
 
