@@ -86,6 +86,8 @@ def main() -> None:
     ap.add_argument("--source", help="a checkout whose src/ the jaxsal processes import instead (e.g. an older commit, "
                                      "for the same rows before a change); the results go to compile_new_size.<NAME>.*")
     ap.add_argument("--name", help="suffix of the result files (default: none)")
+    ap.add_argument("--no-exported", action="store_true",
+                    help="without the store of exported programs ($JAXSAL_EXPORTED=0; jaxsal.exported)")
     args = ap.parse_args()
     import jax
 
@@ -104,6 +106,8 @@ def main() -> None:
         env = dict(os.environ, JAXSAL_JAX_CACHE=str(tmp / "xla"), JAXSAL_CACHE=str(tmp / "cache"))
         if args.source:
             env["PYTHONPATH"] = str(Path(args.source).resolve() / "src")
+        if args.no_exported:
+            env["JAXSAL_EXPORTED"] = "0"
         plan = [("640x360", "empty cache", env), ("624x352", "new size, same canvas", env),
                 ("640x360", "same size again", env), ("320x240", "new canvas", env),
                 ("312x248", "new size, 320x240's canvas", env),

@@ -21,6 +21,7 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
@@ -39,3 +40,18 @@ _SLOW_FIRST = ("test_sweep.py", "test_sweep_cli.py", "test_tune_cli.py", "test_t
 def pytest_collection_modifyitems(config, items):
     rank = {name: i for i, name in enumerate(_SLOW_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
+@pytest.fixture(autouse=True)
+def _exported_store_as_it_was():
+    """A command run in-process turns on the store of exported programs (jaxsal.exported) with its
+    cache; later tests in the worker get the store as it was (off), whatever ran before them."""
+    from jaxsal import exported
+
+    before = exported.directory()
+    yield
+    if exported.directory() != before:
+        if before is None:
+            exported.disable()
+        else:
+            exported.enable(before)

@@ -340,6 +340,15 @@ def test_compile_cache_is_bounded_and_can_be_turned_off(tmp_path, monkeypatch):
         assert int.from_bytes(atime.read_bytes(), "little") == old.stat().st_mtime_ns
         assert jax.config.jax_compilation_cache_dir == str(tmp_path / "xla")
         assert jax.config.jax_compilation_cache_max_size == DEFAULT_COMPILE_CACHE_MAX == 2**30
+        # the tracker's exported programs go with it (jaxsal.exported), unless $JAXSAL_EXPORTED=0
+        from jaxsal import exported
+
+        assert exported.directory() == tmp_path / "xla" / "exported"
+        exported.disable()
+        monkeypatch.setenv("JAXSAL_EXPORTED", "0")
+        enable_compile_cache()
+        assert exported.directory() is None
+        monkeypatch.delenv("JAXSAL_EXPORTED")
         monkeypatch.setenv("JAXSAL_JAX_CACHE_MAX", "200M")
         enable_compile_cache()
         assert jax.config.jax_compilation_cache_max_size == 200 * 2**20

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.typing import ArrayLike
 
-from jaxsal import kernel
+from jaxsal import exported, kernel
 from jaxsal.config import TrackerConfig
 from jaxsal.frames import as_chunks
 from jaxsal.params import TrackerParams, check_params
@@ -142,8 +142,7 @@ def _first_features(config, frame_hw, batch, params, frame, next_frame):
     return jax.vmap(one)(params) if batch == "params" else one(params)
 
 
-@functools.partial(jax.jit, static_argnames=("config", "batch"))
-def _init_state(config, batch, key, params, feats, box):
+def _init_state_fn(config, batch, key, params, feats, box):
     k = kernel.build(config, None)
 
     def one(kk, p, f, b):
@@ -157,10 +156,18 @@ def _init_state(config, batch, key, params, feats, box):
     return one(key, params, feats, box)
 
 
-@functools.partial(jax.jit, static_argnames=("config", "batch", "index"))
-def _init_at(config, batch, index, key, params, feats, box):
+# The init and step programs depend on the canvas, not the frame size, so they are also kept in the
+# store of exported programs (jaxsal.exported, on where the compilation cache is): a new process reads
+# them instead of tracing them again. Called by position.
+_init_state = exported.stored(_init_state_fn, static_argnums=(0, 1))
+
+
+def _init_at_fn(config, batch, index, key, params, feats, box):
     """``_init_state`` on frame ``index`` of a chunk's features (the slice inside the program)."""
-    return _init_state(config, batch, key, params, jax.tree_util.tree_map(lambda a: a[index], feats), box)
+    return _init_state_fn(config, batch, key, params, jax.tree_util.tree_map(lambda a: a[index], feats), box)
+
+
+_init_at = exported.stored(_init_at_fn, static_argnums=(0, 1, 2))
 
 
 def _init_program(config, frame_hw, batch, key, params, frame, box, next_frame, *, via_chunk=False):
@@ -177,7 +184,9 @@ def _init_program(config, frame_hw, batch, key, params, frame, box, next_frame, 
         f1 = f0 if next_frame is None else np.asarray(next_frame)
         chunk, _ = _pad(np.stack([f1, f0]), c)  # as large as any chunk the scan takes
         _, (h, w) = kernel.canvas(config, frame_hw)
-        feats = _chunk_features(config, frame_hw, batch, params, np.zeros((h, w), np.float32), chunk)
+        # prev as the later chunks' (init's output) is, or the features program compiles twice
+        prev = exported.like_outputs(np.zeros((h, w), np.float32))
+        feats = _chunk_features(config, frame_hw, batch, params, prev, chunk)
         return _init_at(config, batch, 1, key, params, feats, box)
     feats = _first_features(config, frame_hw, batch, params, frame, next_frame)
     return _init_state(config, batch, key, params, feats, box)
@@ -194,8 +203,7 @@ def _chunk_features(config, frame_hw, batch, params, prev, frames):
     return k.features(params, frames, prev)
 
 
-@functools.partial(jax.jit, static_argnames=("config", "batch"))
-def _chunk_scan(config, batch, key, start, params, state, feats, valid):
+def _chunk_scan_fn(config, batch, key, start, params, state, feats, valid):
     """``step`` over a chunk's features (``start``: the first frame's index); the frames' keys are
     derived here, so no per-chunk host op compiles."""
     k = kernel.build(config, None)
@@ -207,6 +215,9 @@ def _chunk_scan(config, batch, key, start, params, state, feats, valid):
     if batch == "params":
         return jax.vmap(lambda p, s, f: k.scan(keys, p, s, f, valid))(params, state, feats)
     return k.scan(keys, params, state, feats, valid)
+
+
+_chunk_scan = exported.stored(_chunk_scan_fn, static_argnums=(0, 1))
 
 
 def _chunk_program(config, frame_hw, batch, key, start, params, state, frames, valid):

@@ -280,13 +280,19 @@ def params_record(args, mode: str, params, chosen: ParamChoice | None) -> dict:
             "from_file": dict(chosen.origin) if chosen and chosen.origin else None}
 
 
+MIN_CACHED_COMPILE_S = 0.25
+
+
 def enable_compile_cache(every: bool = False):
     """JAX's persistent compilation cache, so a second run of the same shapes compiles nothing
-    (``every``: cache even programs that compile in under a second, as a sweep wants). It holds
+    (programs that compile in :data:`MIN_CACHED_COMPILE_S` or more; ``every``: all, as a sweep wants). It holds
     compiled programs only (a few MiB each, never frames), within :func:`jaxsal.frames.compile_cache_limit`
-    (``$JAXSAL_JAX_CACHE_MAX``, default 1 GiB, least recently used evicted; ``0``: no cache)."""
+    (``$JAXSAL_JAX_CACHE_MAX``, default 1 GiB, least recently used evicted; ``0``: no cache). With it,
+    the store of exported programs (:mod:`jaxsal.exported`) in its folder's ``exported/``, unless
+    ``$JAXSAL_EXPORTED`` is ``0``."""
     import jax
 
+    from jaxsal import exported
     from jaxsal.datasets import cache_root
     from jaxsal.frames import compile_cache_limit
 
@@ -297,7 +303,12 @@ def enable_compile_cache(every: bool = False):
     _give_access_times(Path(path))
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_compilation_cache_max_size", limit)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0 if every else 1.0)
+    # a frame size's features programs compile in ~0.6-1 s: kept too (JAX's default bound is 1 s)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0 if every else MIN_CACHED_COMPILE_S)
+    # and the tracker's init and step programs exported in it, so a new process need not trace them
+    # ($JAXSAL_EXPORTED=0: not)
+    if os.environ.get("JAXSAL_EXPORTED", "1") != "0":
+        exported.enable(Path(path) / "exported")
 
 
 def _give_access_times(path: Path) -> None:
