@@ -15,6 +15,8 @@ bound on its first result. The rows run in order against one persistent compilat
 5. 312x248 (Couple, cropped and padded by edge replication): a new size on 320x240's canvas.
 6. 624x352 again, without the persistent cache (``JAXSAL_JAX_CACHE_MAX=0``):
    what a new size costs when nothing is kept between processes.
+7. ``jaxsal.Tracker`` (init, then update frame by frame) on 640x360: its own init and step programs.
+8. ``jaxsal.Tracker`` on 624x352: a new size on the same canvas (what a VOT run's next process sees).
 
 The command's own ``compile`` figure (what its runner timed as compile) is given beside
 the wall time. Before the canvases every new frame size compiled every program; the same
@@ -80,6 +82,38 @@ def _run(folder: Path, box: str, env: dict, out: Path) -> dict:
     return {"wall_s": round(wall, 2), "compile_s": float(m.group(1)) if m else None, "stdout": p.stdout.strip()}
 
 
+_TRACKER = """
+import sys, time
+t0 = time.perf_counter()
+from pathlib import Path
+import cv2
+from jaxsal import Tracker
+from jaxsal.cli.common import enable_compile_cache
+enable_compile_cache()  # as the jaxsal command (trax) does
+frames = sorted(Path(sys.argv[1]).glob("*.png"))
+x, y, w, h = (float(v) for v in sys.argv[2].split(","))
+t = Tracker("full", n_particles=256)
+t.init(cv2.imread(str(frames[0])), (x - 1, y - 1, w, h))
+t.update(cv2.imread(str(frames[1])))
+first = time.perf_counter() - t0
+for f in frames[2:]:
+    t.update(cv2.imread(str(f)))
+print(f"(compile {first:.2f}s)")
+"""
+
+
+def _run_tracker(folder: Path, box: str, env: dict) -> dict:
+    """A fresh process that runs ``jaxsal.Tracker`` (init, then update frame by frame) over the folder;
+    its ``compile`` figure is the time from the process's start to the first update's result."""
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, "-c", _TRACKER, str(folder), box], env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if p.returncode:
+        raise SystemExit(f"the Tracker process failed:\n{p.stdout}\n{p.stderr}")
+    m = re.search(r"\(compile ([0-9.]+)s\)", p.stdout)
+    return {"wall_s": round(wall, 2), "compile_s": float(m.group(1)) if m else None, "stdout": p.stdout.strip()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)
@@ -112,7 +146,9 @@ def main() -> None:
                 ("640x360", "same size again", env), ("320x240", "new canvas", env),
                 ("312x248", "new size, 320x240's canvas", env),
                 ("624x352", "new size, no persistent cache", dict(env, JAXSAL_JAX_CACHE_MAX="0",
-                                                                  JAXSAL_JAX_CACHE=str(tmp / "none")))]
+                                                                  JAXSAL_JAX_CACHE=str(tmp / "none"))),
+                ("640x360", "Tracker: its programs (not track's)", env),
+                ("624x352", "Tracker: new size, same canvas", env)]
         t0 = time.perf_counter()
         imp = subprocess.run([sys.executable, "-c", "import time; t = time.perf_counter(); import jaxsal, jax; "
                               "jax.numpy.zeros(1).block_until_ready(); print(time.perf_counter() - t); "
@@ -120,7 +156,10 @@ def main() -> None:
         imported = imp.stdout.split()
         rows = []
         for i, (size, what, e) in enumerate(plan):
-            r = _run(folder[size], clips[size], e, tmp / f"boxes{i}.txt")
+            if what.startswith("Tracker"):
+                r = _run_tracker(folder[size], clips[size], e)
+            else:
+                r = _run(folder[size], clips[size], e, tmp / f"boxes{i}.txt")
             rows.append({"size": size, "what": what, **r})
             print(f"{size:8s} {what:32s} {r['wall_s']:6.2f} s (compile {r['compile_s']} s)", flush=True)
         total = time.perf_counter() - t0
@@ -144,6 +183,10 @@ def main() -> None:
         f"{args.frames} frames of a real sequence, in this order, against one persistent compilation cache; wall "
         f"time from the process's start to its exit (import, frame reading, tracing, compiling or loading, "
         f"tracking: an upper bound on the first result). Import of jaxsal and JAX alone: {res['import_s']} s.",
+        "",
+        "Rows 7-8 are `jaxsal.Tracker` (the frame-by-frame API that `jaxsal trax` serves to the VOT toolkit, "
+        "which starts a process per sequence) in a fresh process with the caches the command sets up: its "
+        "compile column is the time from the process's start to the first `update`'s result.",
         "",
         "| # | frames | run | wall s | of it compile s (the command's figure) |",
         "|---|---|---|---|---|",

@@ -126,3 +126,27 @@ def test_a_new_process_reads_the_programs_for_a_new_size_on_the_same_canvas(tmp_
     assert kernel.canvas(config, (46, 62)) == kernel.canvas(config, (48, 64))
     nearby, _ = child(46, 62)  # another frame size on the same canvas: its programs read back too
     assert nearby == 0
+
+
+def test_the_opencv_tracker_through_the_store_gives_the_same_boxes_and_builds_each_program_once(store):
+    from jaxsal import Tracker
+    from jaxsal.sweep.programs import count_compilations
+
+    clip = synthetic_clip(seed=4, n_frames=8, height=48, width=64, occlusion=None)
+    bgr = [np.ascontiguousarray(f[..., ::-1]) for f in clip.frames]
+    x, y, w, h = clip.boxes[0]
+    box = (x - 1, y - 1, w, h)
+
+    def run(**over):
+        t = Tracker("color", **over)
+        t.init(bgr[0], box)
+        return [t.update(f)[1] for f in bgr[1:]]
+
+    exported.disable()
+    plain = run(n_particles=20)  # a config no other test uses
+    exported.enable(store)
+    assert run(n_particles=20) == plain
+    assert len(list(exported.entries())) == 2  # init and step
+    with count_compilations() as n:  # a new config: features, init and step built once each
+        run(n_particles=21)
+    assert n["compiles"] == 3 + 1  # and the motion reference's intensity program (frame size, not config)

@@ -55,7 +55,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.typing import ArrayLike
 
-from jaxsal import kernel
+from jaxsal import exported, kernel
 from jaxsal.boxes import cv_to_xywh, xywh_to_cv
 from jaxsal.config import TrackerConfig
 from jaxsal.params import TrackerParams, check_params
@@ -121,22 +121,31 @@ def programs(config: TrackerConfig, frame_hw: tuple[int, int]) -> Programs:
     return Programs(features=jax.jit(features), intensity=jax.jit(intensity), init=init, step=step)
 
 
+def _init_fn(config, key, params, feats, box):
+    k = kernel.build(config, None)
+    return k.init(jax.random.fold_in(key, jnp.uint32(0)), params, feats, cv_to_xywh(box))
+
+
+def _step_fn(config, key, params, state, feats):
+    k = kernel.build(config, None)
+    key_t = jax.random.fold_in(key, (state.t + 1).astype(jnp.uint32))
+    state, info = k.step(key_t, params, state, feats)
+    summary = jnp.concatenate([xywh_to_cv(info.box), info.confidence[None], info.lost.astype(jnp.float32)[None]])
+    return state, info, summary
+
+
+# jitted once per config (their shapes come from the features' canvases, so every frame size with the
+# same canvas shares their compiled programs), and kept in the store of exported programs while it is
+# on (jaxsal.exported; `jaxsal trax` turns it on with the compilation cache: a new VOT process per
+# sequence reads them instead of tracing them)
+_init = exported.stored(_init_fn, static_argnums=(0,))
+_step = exported.stored(_step_fn, static_argnums=(0,))
+
+
 @functools.lru_cache(maxsize=32)
 def _state_programs(config: TrackerConfig):
-    """``init`` and ``step``, jitted once per config: they take their shapes from the features'
-    canvases, so every frame size with the same canvas shares their compiled programs."""
-    k = kernel.build(config, None)
-
-    def init(key, params, feats, box):
-        return k.init(jax.random.fold_in(key, jnp.uint32(0)), params, feats, cv_to_xywh(box))
-
-    def step(key, params, state, feats):
-        key_t = jax.random.fold_in(key, (state.t + 1).astype(jnp.uint32))
-        state, info = k.step(key_t, params, state, feats)
-        summary = jnp.concatenate([xywh_to_cv(info.box), info.confidence[None], info.lost.astype(jnp.float32)[None]])
-        return state, info, summary
-
-    return jax.jit(init), jax.jit(step)
+    """``init`` and ``step`` of ``config``."""
+    return functools.partial(_init, config), functools.partial(_step, config)
 
 
 def _check_cv_box(box, height: int, width: int) -> np.ndarray:
@@ -243,7 +252,10 @@ class Tracker:
         p = self._programs
         if self._pending is not None:
             first, box = self._pending
-            feats0 = p.features(self.params, self._order, first, p.intensity(self._order, a))
+            # the motion reference placed as the state's later ones are (init's output), so the
+            # features program serves both calls (jaxsal.exported.like_outputs)
+            prev = exported.like_outputs(p.intensity(self._order, a))
+            feats0 = p.features(self.params, self._order, first, prev)
             self._state = p.init(self._key, self.params, feats0, box)
             self._pending = None
         # The NumPy frame goes to the compiled program as it is: the call's own argument conversion
