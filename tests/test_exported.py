@@ -150,3 +150,26 @@ def test_the_opencv_tracker_through_the_store_gives_the_same_boxes_and_builds_ea
     with count_compilations() as n:  # a new config: features, init and step built once each
         run(n_particles=21)
     assert n["compiles"] == 3 + 1  # and the motion reference's intensity program (frame size, not config)
+
+
+def test_what_cannot_be_stored_runs_unstored(store):
+    import dataclasses
+
+    @jax.tree_util.register_dataclass
+    @dataclasses.dataclass
+    class Pair:  # a pytree node the serialisation cannot name
+        a: jax.Array
+        b: jax.Array
+
+    def pair(k, x):
+        return Pair(k * x, x + 1)
+
+    out = exported.stored(pair, static_argnums=(0,))(2.0, jnp.ones(3))
+    assert np.array_equal(out.a, 2 * np.ones(3)) and np.array_equal(out.b, 2 * np.ones(3))
+    assert list(exported.entries()) == []
+
+    def broken(k, x):
+        return x @ jnp.ones((k,))  # a shape error of the function itself comes out as it is
+
+    with pytest.raises(TypeError, match="dot_general"):
+        exported.stored(broken, static_argnums=(0,))(2, jnp.ones(3))

@@ -219,7 +219,10 @@ def _read(path: Path):
 def _write(path: Path, exp) -> None:
     import tempfile
 
-    data = exp.serialize(vjp_order=0)
+    try:
+        data = exp.serialize(vjp_order=0)
+    except Exception:  # noqa: BLE001 - e.g. a pytree node it cannot name: the program runs, unstored
+        return
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
@@ -269,8 +272,12 @@ def stored(fn: Callable, *, static_argnums: Sequence[int] = ()) -> Callable:
     def via(folder: Path) -> Callable:
         def traced(*args):
             statics, dyn = args[:n], args[n:]
-            avals = jax.tree_util.tree_map(_aval, dyn)
-            return _exported(folder, fn, statics, avals).call(*dyn)
+            try:
+                avals = jax.tree_util.tree_map(_aval, dyn)
+                exp = _exported(folder, fn, statics, avals)
+            except Exception:  # noqa: BLE001 - the store never fails a run: trace fn itself (its own error, if any)
+                return fn(*statics, *dyn)
+            return exp.call(*dyn)
 
         return jax.jit(functools.update_wrapper(traced, fn), static_argnums=static)
 
