@@ -130,8 +130,9 @@ def _threefry_unrolled() -> bool:
         from jax._src.random import threefry2x32 as _tf
     except (ImportError, AttributeError):
         return False
-    rules = getattr(mlir, "_platform_specific_lowerings", {}).get("cpu", {})
-    return rules.get(_tf.threefry2x32_p) is getattr(_tf, "_threefry2x32_lowering_rule", None)
+    entry = getattr(mlir, "_platform_specific_lowerings", {}).get("cpu", {}).get(_tf.threefry2x32_p)
+    rule = getattr(entry, "rule", entry)  # a LoweringRuleEntry (JAX 0.10) or the rule itself
+    return rule is not None and rule is getattr(_tf, "_threefry2x32_lowering_rule", None)
 
 
 def _register_type(t: type) -> None:
