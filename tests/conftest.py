@@ -19,6 +19,11 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
 # every program is worth caching here (the default skips those compiled in under a second)
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+# The commands run here (in this process and in subprocesses) do not turn on the store of exported
+# programs (jaxsal.exported): each test gives them a fresh cache folder, so programs traced through a
+# store would compile anew in every test instead of coming from this process's jit caches or the
+# run's shared compilation cache. tests/test_exported.py and test_cli turn it on where they test it.
+os.environ.setdefault("JAXSAL_EXPORTED", "0")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

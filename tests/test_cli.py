@@ -331,6 +331,7 @@ def test_compile_cache_is_bounded_and_can_be_turned_off(tmp_path, monkeypatch):
     try:
         monkeypatch.setenv("JAXSAL_JAX_CACHE", str(tmp_path / "xla"))
         monkeypatch.delenv("JAXSAL_JAX_CACHE_MAX", raising=False)
+        monkeypatch.delenv("JAXSAL_EXPORTED", raising=False)  # the command's default: on
         (tmp_path / "xla").mkdir()
         old = tmp_path / "xla" / "jit_f-0123abcd-cache"  # an entry written without a bound: no access time
         old.write_bytes(b"program")
