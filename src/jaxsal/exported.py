@@ -102,7 +102,7 @@ def like_outputs(x):
     input that a later call takes from such an output must match it, or that call compiles again."""
     if _dir is None:
         return x
-    return jax.device_put(x, jax.config.jax_default_device or jax.devices()[0])
+    return jax.device_put(x, jax.config.jax_default_device or jax.local_devices()[0])
 
 
 def entries() -> Iterator[Path]:
