@@ -174,11 +174,3 @@ def test_what_cannot_be_stored_runs_unstored(store):
     with pytest.raises(TypeError, match="dot_general"):
         exported.stored(broken, static_argnums=(0,))(2, jnp.ones(3))
 
-
-def test_the_entries_know_whether_the_random_numbers_lower_unrolled():
-    # in a subprocess: registering the unrolled lowering is process-wide
-    code = ("from jaxsal import exported, xla_flags; a = exported._threefry_unrolled(); "
-            "xla_flags.unroll_threefry(); print(a, exported._threefry_unrolled())")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
-                       env=dict(os.environ, JAX_PLATFORMS="cpu"))
-    assert p.stdout.split() == ["False", "True"], p.stderr[-2000:]

@@ -175,3 +175,12 @@ def test_unroll_threefry_is_a_no_op_where_jax_lacks_the_internals(monkeypatch):
 
     monkeypatch.delattr(tf, "_threefry2x32_lowering_rule")
     assert xla_flags.unroll_threefry() is False
+
+
+def test_threefry_unrolled_says_whether_the_lowering_was_registered():
+    # in a subprocess: registering the unrolled lowering is process-wide (jaxsal.exported keys entries by it)
+    code = ("from jaxsal import xla_flags; a = xla_flags.threefry_unrolled(); "
+            "xla_flags.unroll_threefry(); print(a, xla_flags.threefry_unrolled())")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, JAX_PLATFORMS="cpu"))
+    assert p.stdout.split() == ["False", "True"], p.stderr[-2000:]

@@ -7,7 +7,7 @@ function again. For ``full``'s ``init`` and chunk ``scan`` that is ~2 s of a
 warm run's 4-5 s (the canvases, :func:`jaxsal.kernel.canvas`, already let
 frames of nearby sizes share the compiled programs). This module keeps those
 programs' StableHLO, serialised by :func:`jax.export.export`, in a folder
-(:func:`enable`; the ``jaxsal`` command uses ``$JAXSAL_CACHE/exported``): a
+(:func:`enable`; the ``jaxsal`` command uses ``$JAXSAL_CACHE/xla/exported``): a
 process that finds a program there deserialises it and lowers only a call to
 it (~0.2 s), and the compilation cache then finds its compiled form.
 
@@ -22,7 +22,7 @@ static arguments (``repr``), the shapes and dtypes of the others, the source
 of every jaxsal module (an edited or upgraded jaxsal never reads an old
 entry), JAX's version, the backend and whether :func:`jaxsal.xla_flags.unroll_threefry`
 changed how this process lowers the random numbers. The folder keeps the
-:data:`MAX_ENTRIES` most recently used entries (~0.1-0.5 MiB each). An entry
+:data:`MAX_ENTRIES` most recently used entries (~0.1 MiB each for ``full``). An entry
 that cannot be read is exported again and replaced. Serialising needs the
 ``flatbuffers`` package; without it (or with the store off) the functions are
 plain ``jax.jit``.
@@ -47,11 +47,12 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
-import threading
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import jax
+
+from jaxsal import xla_flags
 
 __all__ = ["MAX_ENTRIES", "SUFFIX", "enable", "disable", "directory", "available", "entries", "like_outputs", "stored"]
 
@@ -59,7 +60,6 @@ MAX_ENTRIES = 64
 SUFFIX = ".jaxexport"
 
 _dir: Path | None = None
-_lock = threading.Lock()
 _registered: set[type] = set()
 
 
@@ -123,18 +123,6 @@ def _source_digest() -> str:
     return h.hexdigest()
 
 
-def _threefry_unrolled() -> bool:
-    """Whether this process lowers ``threefry2x32`` on the CPU unrolled (:func:`jaxsal.xla_flags.unroll_threefry`)."""
-    try:
-        from jax._src.interpreters import mlir
-        from jax._src.random import threefry2x32 as _tf
-    except (ImportError, AttributeError):
-        return False
-    entry = getattr(mlir, "_platform_specific_lowerings", {}).get("cpu", {}).get(_tf.threefry2x32_p)
-    rule = getattr(entry, "rule", entry)  # a LoweringRuleEntry (JAX 0.10) or the rule itself
-    return rule is not None and rule is getattr(_tf, "_threefry2x32_lowering_rule", None)
-
-
 def _register_type(t: type) -> None:
     """Register a NamedTuple type for :mod:`jax.export`'s serialisation, by its module and name."""
     from jax import export
@@ -178,7 +166,7 @@ def _entry_name(fn: Callable, statics: tuple, avals) -> str:
     h = hashlib.sha256()
     for part in (f"{fn.__module__}.{fn.__qualname__}", repr(statics), str(tree),
                  repr([(a.shape, str(a.dtype), bool(getattr(a, "weak_type", False))) for a in leaves]),
-                 _source_digest(), jax.__version__, jax.default_backend(), str(_threefry_unrolled()),
+                 _source_digest(), jax.__version__, jax.default_backend(), str(xla_flags.threefry_unrolled()),
                  str(jax.config.jax_enable_x64)):
         h.update(part.encode())
         h.update(b"\0")
@@ -218,21 +206,17 @@ def _read(path: Path):
 
 
 def _write(path: Path, exp) -> None:
-    import tempfile
+    from jaxsal.io import DataError, atomic_output
 
     try:
         data = exp.serialize(vjp_order=0)
     except Exception:  # noqa: BLE001 - e.g. a pytree node it cannot name: the program runs, unstored
         return
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-        with _lock:
-            _prune(path.parent, MAX_ENTRIES)
-    except OSError:  # a read-only or full store: this process goes on with the program in memory
+        with atomic_output(path) as tmp:
+            tmp.write_bytes(data)
+        _prune(path.parent, MAX_ENTRIES)
+    except (DataError, OSError):  # a read-only or full store: this process goes on with the program in memory
         pass
 
 
@@ -241,7 +225,7 @@ def _exported(folder: Path, fn: Callable, statics: tuple, avals):
     from jax import export
 
     path = folder / (_entry_name(fn, statics, avals) + SUFFIX)
-    exp = _read(path) if path.exists() else None
+    exp = _read(path)
     if exp is not None and exp.in_tree == jax.tree_util.tree_structure((tuple(avals), {})):
         return exp
     _register(avals)

@@ -72,7 +72,7 @@ import os
 from collections.abc import MutableMapping
 
 __all__ = ["SMALL_LOOP_BYTES", "SMALL_LOOPS", "apply", "small_loops", "HOST_DEVICES", "host_device_count", "host_devices",
-           "unroll_threefry"]
+           "unroll_threefry", "threefry_unrolled"]
 
 SMALL_LOOP_BYTES = 65536
 
@@ -172,3 +172,16 @@ def unroll_threefry() -> bool:
         return False
     mlir.register_lowering(prim, rule, platform="cpu")
     return True
+
+
+def threefry_unrolled() -> bool:
+    """Whether :func:`unroll_threefry` changed how this process lowers ``threefry2x32`` on the CPU
+    (what a lowered program depends on: :mod:`jaxsal.exported` keys its entries by it)."""
+    try:
+        from jax._src.interpreters import mlir
+        from jax._src.random import threefry2x32 as _tf
+    except (ImportError, AttributeError):
+        return False
+    entry = getattr(mlir, "_platform_specific_lowerings", {}).get("cpu", {}).get(_tf.threefry2x32_p)
+    rule = getattr(entry, "rule", entry)  # a LoweringRuleEntry (JAX 0.10) or the rule itself
+    return rule is not None and rule is getattr(_tf, "_threefry2x32_lowering_rule", None)
