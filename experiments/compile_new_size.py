@@ -71,8 +71,8 @@ def _clip(name: str, n: int, dst: Path, shape=None) -> str:
     return ",".join(f"{v:g}" for v in seq.init_box)
 
 
-def _run(folder: Path, box: str, env: dict, out: Path) -> dict:
-    cmd = [sys.executable, "-m", "jaxsal.cli", "track", str(folder), "--init", box, "--out", str(out)]
+def _run(cmd: list[str], env: dict) -> dict:
+    """One fresh process, timed from its start to its exit, and its own ``(compile Xs)`` figure."""
     t0 = time.perf_counter()
     p = subprocess.run(cmd, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -80,6 +80,10 @@ def _run(folder: Path, box: str, env: dict, out: Path) -> dict:
         raise SystemExit(f"{' '.join(cmd)} failed:\n{p.stdout}\n{p.stderr}")
     m = re.search(r"\(compile ([0-9.]+)s\)", p.stdout)
     return {"wall_s": round(wall, 2), "compile_s": float(m.group(1)) if m else None, "stdout": p.stdout.strip()}
+
+
+def _track_cmd(folder: Path, box: str, out: Path) -> list[str]:
+    return [sys.executable, "-m", "jaxsal.cli", "track", str(folder), "--init", box, "--out", str(out)]
 
 
 _TRACKER = """
@@ -102,16 +106,10 @@ print(f"(compile {first:.2f}s)")
 """
 
 
-def _run_tracker(folder: Path, box: str, env: dict) -> dict:
-    """A fresh process that runs ``jaxsal.Tracker`` (init, then update frame by frame) over the folder;
-    its ``compile`` figure is the time from the process's start to the first update's result."""
-    t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-c", _TRACKER, str(folder), box], env=env, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    if p.returncode:
-        raise SystemExit(f"the Tracker process failed:\n{p.stdout}\n{p.stderr}")
-    m = re.search(r"\(compile ([0-9.]+)s\)", p.stdout)
-    return {"wall_s": round(wall, 2), "compile_s": float(m.group(1)) if m else None, "stdout": p.stdout.strip()}
+def _tracker_cmd(folder: Path, box: str) -> list[str]:
+    """A process that runs ``jaxsal.Tracker`` (init, then update frame by frame) over the folder; its
+    ``compile`` figure is the time from the process's start to the first update's result."""
+    return [sys.executable, "-c", _TRACKER, str(folder), box]
 
 
 def main() -> None:
@@ -156,10 +154,9 @@ def main() -> None:
         imported = imp.stdout.split()
         rows = []
         for i, (size, what, e) in enumerate(plan):
-            if what.startswith("Tracker"):
-                r = _run_tracker(folder[size], clips[size], e)
-            else:
-                r = _run(folder[size], clips[size], e, tmp / f"boxes{i}.txt")
+            cmd = (_tracker_cmd(folder[size], clips[size]) if what.startswith("Tracker")
+                   else _track_cmd(folder[size], clips[size], tmp / f"boxes{i}.txt"))
+            r = _run(cmd, e)
             rows.append({"size": size, "what": what, **r})
             print(f"{size:8s} {what:32s} {r['wall_s']:6.2f} s (compile {r['compile_s']} s)", flush=True)
         total = time.perf_counter() - t0
