@@ -55,7 +55,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.typing import ArrayLike
 
-from jaxsal import exported, kernel
+from jaxsal import exported, kernel, program_memory
 from jaxsal.boxes import cv_to_xywh, xywh_to_cv
 from jaxsal.config import TrackerConfig
 from jaxsal.params import TrackerParams, check_params
@@ -225,6 +225,7 @@ class Tracker:
         a = self._frame(frame, "frame")
         b = _check_cv_box(box, a.shape[0], a.shape[1])
         self._hw = (int(a.shape[0]), int(a.shape[1]))
+        program_memory.relieve()  # a new target: drop old programs if the process is near its mapping limit
         self._programs = programs(self.config, self._hw)
         self._pending = (jnp.array(a), jnp.asarray(b, jnp.float32))  # a copy: the caller may reuse its buffer
         self._state, self._info = None, None

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.typing import ArrayLike
 
-from jaxsal import exported, kernel
+from jaxsal import exported, kernel, program_memory
 from jaxsal.config import TrackerConfig
 from jaxsal.frames import as_chunks
 from jaxsal.params import TrackerParams, check_params
@@ -376,6 +376,7 @@ def track_chunks(
       final: if a list, the final :class:`~jaxsal.state.TrackerState` is appended to it.
     """
     params = check_params(params, batched=batch)
+    program_memory.relieve()  # a new sequence: drop old programs if the process is near its mapping limit
     chunks = as_chunks(frames, config.chunk)
     head = next(chunks, None)
     if head is None:

@@ -18,6 +18,8 @@ from collections.abc import Callable, Hashable, Iterator
 
 import jax
 
+from jaxsal import program_memory
+
 __all__ = ["SweepStats", "Programs", "count_compilations"]
 
 _HIT = "/jax/compilation_cache/cache_hits"
@@ -99,11 +101,21 @@ def count_compilations() -> Iterator[dict[str, int]]:
 
 
 class Programs:
-    """Compiled programs by ``(name, key)``, built on first use and timed into ``stats``."""
+    """Compiled programs by ``(name, key)``, built on first use and timed into ``stats``.
+
+    Registered with :func:`jaxsal.program_memory.register`: when the process nears its limit
+    on memory mappings, a new program's build first drops every kept one (:meth:`release`);
+    those still needed are built again on their next use (from the persistent cache where it
+    is on), the same programs."""
 
     def __init__(self, stats: SweepStats | None = None):
         self.stats = SweepStats() if stats is None else stats
         self._compiled: dict[tuple, Callable] = {}
+        program_memory.register(self)
+
+    def release(self) -> None:
+        """Drop every kept program (they are built again on their next :meth:`get`)."""
+        self._compiled.clear()
 
     def __len__(self) -> int:
         return len(self._compiled)
@@ -114,6 +126,7 @@ class Programs:
         full = (name, key)
         prog = self._compiled.get(full)
         if prog is None:
+            program_memory.relieve()
             t0 = time.perf_counter()
             with _events() as ev:
                 prog = build().lower(*args).compile()
