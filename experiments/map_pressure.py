@@ -3,8 +3,8 @@
 XLA:CPU's programs are loaded by LLVM's JIT, which maps each program's
 sections apart; JAX keeps every compiled program, and Linux allows a process
 ``vm.max_map_count`` mappings (65,530 by default). This tracks a short
-generated clip at ``--sizes`` frame sizes in distinct canvases (each compiles
-``full``'s features, init and step programs), one after another in one
+generated clip at ``--sizes`` frame sizes (each compiles ``full``'s features
+program, and init and step where its canvas is new), one after another in one
 process, and records ``/proc/self/maps`` after each; with ``--fraction F``
 (``program_memory.FRACTION``, 0.5 in the library) the drops happen at
 ``F x vm.max_map_count``, so a small ``F`` shows in a few minutes what the
@@ -71,8 +71,8 @@ def main(argv=None):
              f"{res['date']}, {res['cpu']}, 2 cores; source {res['git']}, Python {res['python']}, JAX {res['jax']}; "
              f"`vm.max_map_count` {limit}" + ("" if a.off else f" (drops above {int(a.fraction * limit)})")
              + f"; {res['seconds']:.0f} s; {start} mappings after import.", "",
-             f"`jaxsal.track` of preset `{a.mode}` on a 4-frame generated clip at each size (every size its own canvas: "
-             "features, init and step compiled), one after another.", "",
+             f"`jaxsal.track` of preset `{a.mode}` on a 4-frame generated clip at each size (a new size: its features "
+             "program compiled, and init and step where its canvas is new; 600x440 shares 544x400's), one after another.", "",
              "| size | mappings after | drops so far | s |", "|---|---|---|---|"]
     lines += [f"| {r['size']} | {r['maps']} | {r['releases']} | {r['seconds']:.1f} |" for r in rows]
     (OUT / f"{name}.md").write_text("\n".join(lines) + "\n")
