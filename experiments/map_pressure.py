@@ -69,7 +69,8 @@ def main(argv=None):
              "", f"Reproduce: `/work/main/.venv/bin/python experiments/map_pressure.py --sizes {a.sizes} --fraction {a.fraction}"
              + (" --off" if a.off else "") + f" --mode {a.mode}`", "",
              f"{res['date']}, {res['cpu']}, 2 cores; source {res['git']}, Python {res['python']}, JAX {res['jax']}; "
-             f"`vm.max_map_count` {limit}" + ("" if a.off else f" (drops above {int(a.fraction * limit)})")
+             f"`vm.max_map_count` {limit}" + ("" if a.off else f" (the first drop above {int(a.fraction * limit)}; after it, above the floor plus "
+                                    f"{a.fraction} of the room left)")
              + f"; {res['seconds']:.0f} s; {start} mappings after import.", "",
              f"`jaxsal.track` of preset `{a.mode}` on a 4-frame generated clip at each size (a new size: its features "
              "program compiled, and init and step where its canvas is new; 600x440 shares 544x400's), one after another.", "",

@@ -30,6 +30,14 @@ import pytest  # noqa: E402
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
+# A worker of the suite compiles hundreds of small programs; jaxsal.program_memory would drop them all
+# at half of vm.max_map_count, which would make the tests that count compilations depend on how many
+# tests ran before them in the worker. The suite drops only near the limit (where the alternative is
+# LLVM failing); tests/test_program_memory.py sets the fraction it tests.
+from jaxsal import program_memory  # noqa: E402
+
+program_memory.FRACTION = 0.9
+
 
 def pytest_unconfigure(config):
     if _OWN_CACHE:

@@ -6,11 +6,13 @@ import numpy as np
 import pytest
 
 from jaxsal import params as params_mod
-from jaxsal import presets, program_memory, sweep, synthetic, tracker
+from jaxsal import presets, program_memory, runner, sweep, synthetic, tracker
+from jaxsal.sweep import count_compilations
 
 
 @pytest.fixture(autouse=True)
-def fresh():
+def fresh(monkeypatch):
+    monkeypatch.setattr(program_memory, "FRACTION", 0.5)  # the library's (conftest raises it for the suite)
     program_memory._reset_for_tests()
     yield
     program_memory._reset_for_tests()
@@ -70,13 +72,44 @@ def test_no_compile_since_last_check_reads_nothing(monkeypatch):
 
 def test_without_proc_nothing_happens(monkeypatch):
     monkeypatch.setattr(program_memory, "map_count", lambda: None)
+    monkeypatch.setattr(program_memory, "map_limit", lambda: 1)
+    _compile_something()
+    assert program_memory.relieve() is False
+    monkeypatch.setattr(program_memory, "map_count", lambda: 1000)
+    monkeypatch.setattr(program_memory, "map_limit", lambda: None)
     _compile_something()
     assert program_memory.relieve() is False
 
 
+def test_fraction_one_turns_drops_off(monkeypatch):
+    monkeypatch.setattr(program_memory, "FRACTION", 1.0)
+    _near_limit(monkeypatch, count=1499, limit=1500)
+    _compile_something()
+    assert program_memory.relieve() is False
+
+
+def test_holding_defers_the_drop(monkeypatch):
+    _near_limit(monkeypatch)
+    _compile_something()
+    with program_memory.holding():
+        assert program_memory.relieve() is False
+    assert program_memory.relieve() is True  # the check that was due
+
+
+def test_run_sequence_drops_before_its_warm_up_not_before_its_timed_run(monkeypatch):
+    clip = synthetic.synthetic_clip(n_frames=10, height=48, width=64)
+    cfg, prm = presets.preset("color", n_particles=16, chunk=4)
+    _compile_something()
+    _near_limit(monkeypatch)  # stays "near the limit" through the run: every due check would drop
+    before = program_memory.releases()
+    res = runner.run_sequence(jax.random.key(0), cfg, prm, clip.frames, clip.boxes[0])
+    assert program_memory.releases() == before + 1
+    assert res.compile_seconds > 0  # the warm-up compiled; the timed run did not
+
+
 def test_floor_keeps_programs_in_use_from_being_dropped_on_every_call(monkeypatch):
     # After a drop that leaves 900 of 1500 mappings held (by programs still referenced), the next
-    # drop waits for 900 + 600 / 2 = 1200, not for FRACTION * 1500 = 750.
+    # drop waits for 900 + FRACTION * 600 = 1200, not for FRACTION * 1500 = 750.
     program_memory._reset_for_tests(floor=900)
     _near_limit(monkeypatch, count=1100)
     _compile_something()
@@ -90,10 +123,13 @@ def test_track_after_a_drop_gives_the_same_boxes(monkeypatch):
     clip = synthetic.synthetic_clip(n_frames=6, height=48, width=64)
     cfg, prm = presets.preset("color", n_particles=16, chunk=4)
     _, a = tracker.track(jax.random.key(0), cfg, prm, clip.frames, clip.boxes[0])
+    _compile_something()
     before = program_memory.releases()
     _near_limit(monkeypatch)
-    _, b = tracker.track(jax.random.key(0), cfg, prm, clip.frames, clip.boxes[0])  # drops, then compiles again
+    with count_compilations() as c:
+        _, b = tracker.track(jax.random.key(0), cfg, prm, clip.frames, clip.boxes[0])  # drops, then compiles again
     assert program_memory.releases() == before + 1
+    assert c["compiles"] > 0
     np.testing.assert_array_equal(np.asarray(a.box), np.asarray(b.box))
 
 

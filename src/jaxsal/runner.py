@@ -26,6 +26,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
+from jaxsal import program_memory
 from jaxsal.config import TrackerConfig
 from jaxsal.frames import as_chunks
 from jaxsal.params import TrackerParams
@@ -141,6 +142,12 @@ def run_sequence(
     """
     multi = np.ndim(box) == 2
     axis = 1 if multi else 0
+    program_memory.relieve()  # here, not between the warm-up and the timed run (holding() below)
+    with program_memory.holding():
+        return _run(key, config, params, frames, box, warmup, on_segment, axis)
+
+
+def _run(key, config, params, frames, box, warmup, on_segment, axis) -> RunResult:
     compile_s, warm = 0.0, 0.0
     if warmup:
         head, frames = _prefix(frames, config.chunk + 1, config.chunk)
