@@ -25,6 +25,10 @@ by chance now and then). If none passes both, the default stays.
 
     /work/main/.venv/bin/python experiments/grid_samples.py [--seeds 0 1 2] [--variants 0 1 2] [--name N]
 
+Each variant runs in a process of its own (one process compiling every
+variant's programs for every frame size ran out of the kernel's memory
+mappings, ``vm.max_map_count``, in LLVM's JIT after ~3 variants) and leaves
+its result in ``/tmp/<name>.<variant>.<seeds>.json``, so a rerun resumes.
 Writes experiments/results/<name>.{md,json} (default grid_samples).
 """
 
@@ -35,6 +39,7 @@ import datetime
 import json
 import os
 import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -75,26 +80,29 @@ def main(argv=None):
     ap.add_argument("--variants", type=int, nargs="+", default=list(range(len(VARIANTS))),
                     help="indices into VARIANTS (0, the preset, first)")
     ap.add_argument("--name", default="grid_samples")
+    ap.add_argument("--child", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
-    if a.variants[0] != 0:
-        ap.error("--variants must start with 0 (the preset, the bar's reference)")
-    variants = [VARIANTS[i] for i in a.variants]
     seqs = datasets.list_sequences(a.data)
     names = [s.name for s in seqs]
     base, prm = presets.preset("full")
+    if a.child is not None:
+        return child(a, base, prm, seqs)
+    if a.variants[0] != 0:
+        ap.error("--variants must start with 0 (the preset, the bar's reference)")
+    variants = [VARIANTS[i] for i in a.variants]
     load0, t0 = os.getloadavg(), time.time()
     auc = np.zeros((len(variants), len(seqs), len(a.seeds)))
     fps = np.zeros_like(auc)
-    for i, (label, over) in enumerate(variants):
-        cfg = base.replace(**over)
-        for j, s in enumerate(seqs):
-            for k, seed in enumerate(a.seeds):
-                res = run_sequence(jax.random.key(seed), cfg, prm, s, s.init_box)
-                auc[i, j, k] = metrics.evaluate(res.boxes, s.groundtruth, res.frame_times)["auc"]
-                fps[i, j, k] = res.fps
-            print(f"{label:26s} {s.name:28s} AUC {auc[i, j].mean():.3f} {np.round(auc[i, j], 3)}  "
-                  f"FPS {np.median(fps[i, j]):.0f}  load {os.getloadavg()[0]:.2f}", flush=True)
-        print(f"{label}: mean AUC {auc[i].mean():.4f}", flush=True)
+    for i, v in enumerate(a.variants):
+        part = Path(f"/tmp/{a.name}.{v}.{'-'.join(map(str, a.seeds))}.json")
+        if not part.exists():
+            subprocess.run([sys.executable, __file__, "--child", str(v), "--seeds", *map(str, a.seeds), "--data", a.data,
+                            "--name", a.name], check=True)
+        r = json.loads(part.read_text())
+        if r["targets"] != names:
+            raise SystemExit(f"{part}: other targets than {a.data}'s; remove it")
+        auc[i], fps[i] = r["auc"], r["fps"]
+        print(f"{variants[i][0]}: mean AUC {auc[i].mean():.4f}", flush=True)
     cv = cross_validate(auc.mean(axis=2), names, k=5, seed=0)
     res = dict(date=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"), git=_machine.source(),
                cpu=_machine.cpu(), python=platform.python_version(), jax=jax.__version__, load_start=load0,
@@ -109,6 +117,24 @@ def main(argv=None):
     if md.exists() and "## Reading" in md.read_text():  # written by hand: kept
         text = text.rstrip() + "\n\n## Reading" + md.read_text().split("## Reading", 1)[1]
     md.write_text(text)
+
+
+def child(a, base, prm, seqs) -> int:
+    """One variant on every target and seed, in this process; writes its ``/tmp`` part file."""
+    label, over = VARIANTS[a.child]
+    cfg = base.replace(**over)
+    auc = np.zeros((len(seqs), len(a.seeds)))
+    fps = np.zeros_like(auc)
+    for j, s in enumerate(seqs):
+        for k, seed in enumerate(a.seeds):
+            res = run_sequence(jax.random.key(seed), cfg, prm, s, s.init_box)
+            auc[j, k] = metrics.evaluate(res.boxes, s.groundtruth, res.frame_times)["auc"]
+            fps[j, k] = res.fps
+        print(f"{label:26s} {s.name:28s} AUC {auc[j].mean():.3f} {np.round(auc[j], 3)}  "
+              f"FPS {np.median(fps[j]):.0f}  load {os.getloadavg()[0]:.2f}", flush=True)
+    part = Path(f"/tmp/{a.name}.{a.child}.{'-'.join(map(str, a.seeds))}.json")
+    part.write_text(json.dumps(dict(targets=[s.name for s in seqs], auc=auc.tolist(), fps=fps.tolist())))
+    return 0
 
 
 def render(res) -> str:
