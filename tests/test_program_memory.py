@@ -1,5 +1,8 @@
 """jaxsal.program_memory: dropping compiled programs before the process runs out of memory mappings."""
 
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -27,13 +30,18 @@ def _near_limit(monkeypatch, count=1000, limit=1500):
     monkeypatch.setattr(program_memory, "map_limit", lambda: limit)
 
 
-def test_real_process_is_far_below_its_limit():
-    _compile_something()
-    count, limit = program_memory.map_count(), program_memory.map_limit()
-    if count is None or limit is None:
+def test_a_fresh_process_is_far_below_its_limit_and_keeps_its_programs():
+    # In a fresh process (this worker may hold tens of thousands of mappings after the tests before it:
+    # 35,034 in one CI run).
+    if program_memory.map_count() is None or program_memory.map_limit() is None:
         pytest.skip("no /proc here")
-    assert 0 < count < program_memory.FRACTION * limit
-    assert program_memory.relieve() is False
+    code = ("import jax, jax.numpy as jnp\n"
+            "from jaxsal import program_memory as m\n"
+            "jax.jit(lambda x: x + 1)(jnp.float32(1))\n"
+            "count, limit = m.map_count(), m.map_limit()\n"
+            "print(count is not None and limit is not None and 0 < count < m.FRACTION * limit, m.relieve(), m.releases())\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.split() == ["True", "False", "0"], out.stdout + out.stderr
 
 
 def test_near_the_limit_drops_jit_caches_and_holders(monkeypatch):
