@@ -47,6 +47,7 @@ from pathlib import Path
 import _machine  # experiments/_machine.py: the CPU and its ISA
 import jax
 import numpy as np
+from _variants import better_worse, seed_span
 
 from jaxsal import datasets, histogram, metrics, presets
 from jaxsal.runner import run_sequence
@@ -158,16 +159,13 @@ def render(res) -> str:
         "targets better / worse (by > 0.01) | bar | median FPS |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    ref = auc[0].mean(axis=1)
     for i, label in enumerate(labels):
-        seed_means = auc[i].mean(axis=0)
-        d = auc[i].mean(axis=1) - ref
-        bw = "" if i == 0 else f"{int(np.sum(d > 0.01))} / {int(np.sum(d < -0.01))}"
+        bw = "" if i == 0 else better_worse(auc[i], auc[0])
         diff = auc[i].mean() - auc[0].mean()
         ok = "" if i == 0 else ("passes" if diff >= -res["bar"] else "fails")
         c, r, s = res["samples"][i]
         lines.append(f"| {label} | {c} / {r} / {s} | {auc[i].mean():.4f} | {diff:+.4f} | "
-                     f"{seed_means.min():.3f}-{seed_means.max():.3f} | {bw} | {ok} | {np.median(fps[i]):.0f} |")
+                     f"{seed_span(auc[i])} | {bw} | {ok} | {np.median(fps[i]):.0f} |")
     lines += ["", f"Cross-validated choice: held-out mean AUC **{cv['score']:.4f}**; chosen per fold: "
               f"{', '.join(labels[c] for c in cv['chosen'])}; on all data: {labels[cv['final']]} "
               f"({cv['final_score']:.4f}).", "",

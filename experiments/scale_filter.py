@@ -38,6 +38,7 @@ from pathlib import Path
 import _machine  # experiments/_machine.py: the CPU and its ISA
 import jax
 import numpy as np
+from _variants import better_worse, seed_span
 
 from jaxsal import datasets, metrics, presets
 from jaxsal.runner import run_sequence
@@ -117,12 +118,9 @@ def render(res) -> str:
         "| variant | mean AUC | seed means (min-max) | targets better / worse than off (by > 0.01) | median FPS |",
         "|---|---|---|---|---|",
     ]
-    off = auc[0].mean(axis=1)
     for i, label in enumerate(labels):
-        seed_means = auc[i].mean(axis=0)
-        d = auc[i].mean(axis=1) - off
-        bw = "" if i == 0 else f"{int(np.sum(d > 0.01))} / {int(np.sum(d < -0.01))}"
-        lines.append(f"| {label} | {auc[i].mean():.4f} | {seed_means.min():.3f}-{seed_means.max():.3f} | {bw} | "
+        bw = "" if i == 0 else better_worse(auc[i], auc[0])
+        lines.append(f"| {label} | {auc[i].mean():.4f} | {seed_span(auc[i])} | {bw} | "
                      f"{np.median(fps[i]):.0f} |")
     lines += ["", f"Cross-validated choice: held-out mean AUC **{cv['score']:.4f}**; chosen per fold: "
               f"{', '.join(labels[c] for c in cv['chosen'])}; on all data: {labels[cv['final']]} "

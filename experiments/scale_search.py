@@ -43,6 +43,7 @@ from pathlib import Path
 import _machine  # experiments/_machine.py: the CPU and its ISA
 import jax
 import numpy as np
+from _variants import better_worse, seed_span
 
 from jaxsal import datasets, metrics, presets
 from jaxsal.runner import run_sequence
@@ -143,14 +144,10 @@ def render(res) -> str:
         "| scale search | mean AUC | seed means (min-max) | targets better / worse than off (by > 0.01) | median FPS |",
         "|---|---|---|---|---|",
     ]
-    off = auc[steps.index(0)].mean(axis=1) if 0 in steps else None
+    off = auc[steps.index(0)] if 0 in steps else None
     for i, s in enumerate(steps):
-        seed_means = auc[i].mean(axis=0)
-        bw = ""
-        if off is not None and s != 0:
-            d = auc[i].mean(axis=1) - off
-            bw = f"{int(np.sum(d > 0.01))} / {int(np.sum(d < -0.01))}"
-        lines.append(f"| {label(s)} | {auc[i].mean():.4f} | {seed_means.min():.3f}-{seed_means.max():.3f} | {bw} | "
+        bw = better_worse(auc[i], off) if off is not None and s != 0 else ""
+        lines.append(f"| {label(s)} | {auc[i].mean():.4f} | {seed_span(auc[i])} | {bw} | "
                      f"{np.median(fps[i]):.0f} |")
     lines += ["", f"Cross-validated choice: held-out mean AUC **{cv['score']:.4f}**; chosen per fold: "
               f"{', '.join(label(steps[c]) for c in cv['chosen'])}; on all data: {label(steps[cv['final']])} "
