@@ -43,9 +43,7 @@ def main(argv=None):
     ap.add_argument("--off", action="store_true", help="never drop programs")
     ap.add_argument("--mode", default="full")
     a = ap.parse_args(argv)
-    if a.off:
-        program_memory.relieve = lambda **_: False  # the library before program_memory (callers look it up per call)
-    program_memory.FRACTION = a.fraction
+    program_memory.FRACTION = 1.0 if a.off else a.fraction  # 1: never drop (the library before program_memory)
     cfg, prm = presets.preset(a.mode)
     limit = program_memory.map_limit()
     rows, t0, load0 = [], time.time(), os.getloadavg()

@@ -112,9 +112,9 @@ def holding() -> Iterator[None]:
             _held -= 1
 
 
-def relieve(*, force: bool = False) -> bool:
+def relieve() -> bool:
     """Drop every compiled program if the process holds more than :data:`FRACTION` of its
-    memory-mapping limit (or if ``force``); return whether it did.
+    memory-mapping limit; return whether it did.
 
     Cheap when nothing was compiled since the last call (no file is read). After a drop the
     mappings still held by referenced programs set a floor, and the next drop waits until the
@@ -123,16 +123,15 @@ def relieve(*, force: bool = False) -> bool:
     """
     global _compiles, _released, _floor
     with _lock:
-        if not force:
-            if _compiles == 0 or _held:
-                return False
-            _compiles = 0
-            limit, count = map_limit(), map_count()
-            if limit is None or count is None:
-                return False
-            floor = _floor or 0
-            if count <= floor + FRACTION * (limit - floor):
-                return False
+        if _compiles == 0 or _held:
+            return False
+        _compiles = 0
+        limit, count = map_limit(), map_count()
+        if limit is None or count is None:
+            return False
+        floor = _floor or 0
+        if count <= floor + FRACTION * (limit - floor):
+            return False
         _released += 1
     # Outside the lock: a finalizer run by gc.collect() may call relieve() again.
     try:
@@ -151,5 +150,3 @@ def _reset_for_tests(floor: int | None = None) -> None:
     """Forget the floor and the compile count (tests)."""
     global _floor, _compiles
     _floor, _compiles = floor, 0
-
-
